@@ -25,4 +25,6 @@ pub use params::Params;
 pub use scenario::{simulate, Scenario, SimResult};
 
 #[cfg(test)]
+mod lane_matrix_tests;
+#[cfg(test)]
 pub(crate) mod physics_tests;

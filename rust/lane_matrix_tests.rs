@@ -1,0 +1,342 @@
+//! The bit-identity matrix: law × damper × disturbance family × contact
+//! (× equations on a subset), every case a few scenarios that differ in gains
+//! and seed. Three checks:
+//! - `simulate` (the width-1 instance) reproduces the bits recorded in
+//!   rust/testdata/lane_matrix.golden, captured from the scalar path of
+//!   commit 04a7ed2, before the physics was made generic (regenerate only on
+//!   a deliberate numerical change: MRSWEEP_WRITE_GOLDEN=1 cargo test --lib
+//!   golden);
+//! - `run_batch` on each case's chunk, under every ISA variant the CPU has,
+//!   equals `simulate` scenario by scenario;
+//! - splitting a chunk of mixed gains and seeds into smaller ones, and so
+//!   into other lane blocks, changes nothing.
+
+use crate::batch::{run_batch, run_batch_with, BatchOutput};
+use crate::metrics::N_METRICS;
+use crate::params::Params;
+use crate::physics_tests::reference;
+use crate::scenario::simulate;
+
+const LAWS: [&str; 12] = [
+    "passive",
+    "pid-z2",
+    "pid-rel",
+    "pid-v2",
+    "pid-a2",
+    "pid-rate-delay-noise",
+    "skyhook",
+    "skyhook-on-off",
+    "groundhook",
+    "hybrid-on-off",
+    "hybrid-rate-delay-noise",
+    "groundhook-on-off-noise",
+];
+const DAMPERS: [&str; 4] = ["viscous", "viscous-lag", "bingham", "bouc-wen"];
+const DISTURBANCES: [&str; 8] = [
+    "harmonic",
+    "multi-harmonic",
+    "band-limited-noise",
+    "uniform-random",
+    "chirp",
+    "bump",
+    "shock",
+    "recorded",
+];
+const CONTACTS: [&str; 2] = ["unilateral", "bilateral"];
+/// Scenarios per case (gains and seeds vary).
+const PER_CASE: usize = 3;
+
+fn law(p: Params, name: &str, native: bool) -> Params {
+    // Native-unit dampers (A, V) command in [0, 2.x]; the viscous one in N·s/m.
+    let (bias, kp) = if native { (1.0, 500.0) } else { (1000.0, 3e5) };
+    let pid = |p: Params| {
+        p.with_opt("controller.law", "pid")
+            .with("controller.bias", bias)
+            .with("controller.kp", kp)
+            .with("controller.ki", 0.1 * kp)
+            .with("controller.kd", 0.01 * kp)
+            .with("controller.n", 100.0)
+    };
+    let semi = |p: Params, law: &str| {
+        p.with_opt("controller.law", law)
+            .with("controller.c_sky", 8e3)
+            .with("controller.c_ground", 4e3)
+    };
+    let rdn = |p: Params| {
+        p.with("controller.rate_hz", 1000.0)
+            .with("controller.delay", 1e-3)
+            .with("controller.sensor_noise_rms", 1e-4)
+    };
+    match name {
+        "passive" => p.with_opt("controller.law", "passive"),
+        "pid-z2" => pid(p),
+        "pid-rel" => pid(p).with_opt("controller.measure", "z2-z0"),
+        "pid-v2" => pid(p)
+            .with_opt("controller.measure", "v2")
+            .with_opt("controller.anti_windup", "none"),
+        "pid-a2" => pid(p)
+            .with_opt("controller.measure", "a2")
+            .with("controller.kp", 0.001 * kp),
+        "pid-rate-delay-noise" => rdn(pid(p))
+            .with_opt("controller.anti_windup", "back-calculation")
+            .with("controller.kb", 0.01),
+        "skyhook" => semi(p, "skyhook"),
+        "skyhook-on-off" => semi(p, "skyhook").with_opt("controller.variant", "on-off"),
+        "groundhook" => semi(p, "groundhook"),
+        "hybrid-on-off" => semi(p, "hybrid")
+            .with_opt("controller.variant", "on-off")
+            .with("controller.alpha", 0.3),
+        "hybrid-rate-delay-noise" => rdn(semi(p, "hybrid")).with("controller.alpha", 0.7),
+        "groundhook-on-off-noise" => semi(p, "groundhook")
+            .with_opt("controller.variant", "on-off")
+            .with("controller.sensor_noise_rms", 1e-3),
+        _ => unreachable!("{name}"),
+    }
+}
+
+fn damper(p: Params, name: &str) -> Params {
+    match name {
+        "viscous" => p,
+        "viscous-lag" => p.with("damper.tau", 0.004),
+        "bingham" => p
+            .with_opt("damper.model", "bingham")
+            .with("damper.c0", 800.0)
+            .with("damper.fy0", 40.0)
+            .with("damper.fy_gain", 400.0)
+            .with("damper.v_eps", 0.02)
+            .with("damper.tau", 0.002),
+        "bouc-wen" => p.with_opt("damper.model", "bouc-wen"),
+        _ => unreachable!("{name}"),
+    }
+}
+
+fn disturbance(p: Params, name: &str) -> Params {
+    let p = p.with_opt("disturbance.kind", name);
+    match name {
+        "harmonic" => p.with_opt("disturbance.phase", "random"),
+        "multi-harmonic" => p
+            .with("disturbance.harmonics.0.amplitude", 1e-3)
+            .with("disturbance.harmonics.0.freq_hz", 12.0)
+            .with("disturbance.harmonics.1.amplitude", 4e-4)
+            .with("disturbance.harmonics.1.freq_hz", 37.0)
+            .with_opt("disturbance.harmonics.1.phase", "random"),
+        "band-limited-noise" => p
+            .with("disturbance.rms", 1e-3)
+            .with("disturbance.f_lo", 1.0)
+            .with("disturbance.f_hi", 40.0),
+        "uniform-random" => p.with("disturbance.sample_hz", 300.0),
+        "chirp" => p
+            .with("disturbance.f_start", 2.0)
+            .with("disturbance.f_end", 60.0)
+            .with_opt("disturbance.phase", "random"),
+        "bump" => p
+            .with("disturbance.height", 8e-3)
+            .with("disturbance.length", 0.3)
+            .with("disturbance.speed", 20.0)
+            .with("disturbance.start", 0.004),
+        "shock" => p
+            .with("disturbance.duration", 0.01)
+            .with("disturbance.start", 0.002)
+            .with("disturbance.amplitude", 1e-2),
+        "recorded" => {
+            let t: Vec<f64> = (0..40).map(|i| i as f64 * 1.3e-3).collect();
+            let z: Vec<f64> = t
+                .iter()
+                .map(|t| 2e-3 * (90.0 * t).sin() * (1.0 - 9.0 * t))
+                .collect();
+            p.with_array("disturbance.t", t)
+                .with_array("disturbance.z0", z)
+        }
+        _ => unreachable!("{name}"),
+    }
+}
+
+/// Every case's name and base parameters.
+fn cases() -> Vec<(String, Params)> {
+    let mut out = Vec::new();
+    for l in LAWS {
+        for d in DAMPERS {
+            for dist in DISTURBANCES {
+                for c in CONTACTS {
+                    let native = !d.starts_with("viscous");
+                    let base = reference()
+                        .with("run.t_end", 0.04)
+                        .with("run.t_start_metrics", 0.005)
+                        // Little preload, so unilateral elements lift off.
+                        .with("plant.gravity", 0.3)
+                        .with_opt("plant.contact", c);
+                    let p = disturbance(law(damper(base, d), l, native), dist);
+                    // The as-printed equations on a diagonal of the matrix.
+                    let printed = (l.len() + dist.len()) % 5 == 0;
+                    let p = if printed {
+                        p.with_opt("plant.equations", "as-printed")
+                    } else {
+                        p
+                    };
+                    let eq = if printed { "as-printed" } else { "newton" };
+                    out.push((format!("{l}/{d}/{dist}/{c}/{eq}"), p));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Scenario i of a case: the gain scale and seed that vary.
+fn variation(i: usize) -> (f64, u64) {
+    ([1.0, 0.5, 2.0][i % 3], (i % 2) as u64 + 3)
+}
+
+fn scenario_params(p: &Params, i: usize) -> Params {
+    let (scale, _) = variation(i);
+    let mut q = p.clone();
+    for key in ["controller.kp", "controller.c_sky", "controller.command"] {
+        if let Some(v) = p.nums.get(key) {
+            q.set(key, v * scale);
+        }
+    }
+    q
+}
+
+fn result_bits(metrics: &[f64], status: u8, diverged_at: f64) -> Vec<u64> {
+    let mut v: Vec<u64> = metrics.iter().map(|x| x.to_bits()).collect();
+    v.push(status as u64);
+    v.push(diverged_at.to_bits());
+    v
+}
+
+/// FNV-1a over the result bits of one case.
+fn digest(rows: &[Vec<u64>]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for row in rows {
+        for w in row {
+            for b in w.to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
+fn simulate_case(p: &Params) -> Vec<Vec<u64>> {
+    (0..PER_CASE)
+        .map(|i| {
+            let r = simulate(&scenario_params(p, i), variation(i).1, 0).unwrap();
+            result_bits(&r.metrics, r.status as u8, r.diverged_at)
+        })
+        .collect()
+}
+
+const GOLDEN: &str = include_str!("testdata/lane_matrix.golden");
+
+#[test]
+fn golden_bits_of_the_scalar_path() {
+    let lines: Vec<String> = cases()
+        .iter()
+        .map(|(name, p)| format!("{name} {:016x}", digest(&simulate_case(p))))
+        .collect();
+    if std::env::var("MRSWEEP_WRITE_GOLDEN").as_deref() == Ok("1") {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/rust/testdata/lane_matrix.golden"
+        );
+        std::fs::write(path, lines.join("\n") + "\n").unwrap();
+        return;
+    }
+    let want: Vec<&str> = GOLDEN.lines().collect();
+    assert_eq!(want.len(), lines.len(), "case count");
+    let bad: Vec<String> = lines
+        .iter()
+        .zip(&want)
+        .filter(|(got, want)| got != want)
+        .map(|(got, want)| format!("got {got}, want {want}"))
+        .collect();
+    assert!(
+        bad.is_empty(),
+        "{} cases differ:\n{}",
+        bad.len(),
+        bad.join("\n")
+    );
+}
+
+/// One case's scenarios as one chunk (its gains and the command as swept
+/// columns, its seeds); `fast` = false forces the scalar path.
+fn batch_case(p: &Params, fast: bool) -> BatchOutput {
+    let kp: Vec<f64> = (0..PER_CASE)
+        .map(|i| {
+            scenario_params(p, i)
+                .nums
+                .get("controller.kp")
+                .copied()
+                .unwrap_or(0.0)
+        })
+        .collect();
+    let sky: Vec<f64> = (0..PER_CASE)
+        .map(|i| {
+            scenario_params(p, i)
+                .nums
+                .get("controller.c_sky")
+                .copied()
+                .unwrap_or(0.0)
+        })
+        .collect();
+    let cmd: Vec<f64> = (0..PER_CASE)
+        .map(|i| scenario_params(p, i).nums["controller.command"])
+        .collect();
+    let seeds: Vec<u64> = (0..PER_CASE).map(|i| variation(i).1).collect();
+    let mut cols: Vec<(&str, &[f64])> = vec![("controller.command", &cmd)];
+    if p.nums.contains_key("controller.kp") {
+        cols.push(("controller.kp", &kp));
+    }
+    if p.nums.contains_key("controller.c_sky") {
+        cols.push(("controller.c_sky", &sky));
+    }
+    run_batch_with(p, &cols, &seeds, fast).unwrap()
+}
+
+fn batch_bits(out: &BatchOutput) -> Vec<Vec<u64>> {
+    (0..out.status.len())
+        .map(|i| {
+            let m: Vec<f64> = (0..N_METRICS).map(|c| out.metrics[c][i]).collect();
+            result_bits(&m, out.status[i], out.diverged_at[i])
+        })
+        .collect()
+}
+
+#[test]
+fn batch_equals_simulate_on_every_case_and_isa() {
+    let cases = cases();
+    for (name, p) in &cases {
+        let want = simulate_case(p);
+        for isa in [0, 1, 2] {
+            crate::lanes::set_isa_cap(isa);
+            let got = batch_bits(&batch_case(p, true));
+            assert_eq!(got, want, "{name}, isa level {isa}");
+        }
+        crate::lanes::set_isa_cap(u8::MAX);
+    }
+}
+
+#[test]
+fn block_split_does_not_change_results() {
+    // 40 scenarios of mixed gains and seeds in one chunk, then in pieces.
+    for (name, p) in cases().iter().step_by(37) {
+        let n = 40;
+        let kp: Vec<f64> = (0..n).map(|i| 1e3 * (i % 7) as f64).collect();
+        let cmd: Vec<f64> = (0..n).map(|i| 500.0 + 100.0 * (i % 5) as f64).collect();
+        let seeds: Vec<u64> = (0..n as u64).map(|i| i % 3).collect();
+        let cols: Vec<(&str, &[f64])> = vec![("controller.kp", &kp), ("controller.command", &cmd)];
+        let whole = batch_bits(&run_batch(p, &cols, &seeds).unwrap());
+        for size in [1, 5, 16, 17] {
+            let mut pieces = Vec::new();
+            for start in (0..n).step_by(size) {
+                let end = (start + size).min(n);
+                let sub: Vec<(&str, &[f64])> =
+                    cols.iter().map(|(k, v)| (*k, &v[start..end])).collect();
+                pieces.extend(batch_bits(&run_batch(p, &sub, &seeds[start..end]).unwrap()));
+            }
+            assert_eq!(pieces, whole, "{name}: chunk size {size}");
+        }
+    }
+}
