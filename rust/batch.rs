@@ -2,13 +2,15 @@
 //! keys as columns (one value per scenario) and the disturbance seeds.
 //! Results come back as columns; no per-scenario objects cross the boundary.
 //!
-//! Scenarios the lane kernel covers are sorted by schedule and seed (so a
-//! lane block shares one base-motion table under common random numbers) and
-//! run LANES at a time; the rest run one by one. Both paths give the same
-//! bits, so neither the chunking nor the grouping changes any result.
+//! Scenarios are sorted by block key (rust/lanes.rs) and seed, so a lane
+//! block shares one base-motion table under common random numbers (one per
+//! replicate, reused by every block of that replicate), and run LANES at a
+//! time. The lanes and the width-1 path give the same bits, so neither the
+//! chunking nor the grouping changes any result.
 
 use crate::error::{Error, Result};
-use crate::lanes::{lane_eligible, run_block, same_schedule, schedule_key, BaseTable, LANES};
+use crate::kernel::BaseTable;
+use crate::lanes::{block_key, run_block, same_block, LANES};
 use crate::metrics::N_METRICS;
 use crate::params::Params;
 use crate::scenario::{Scenario, SimResult};
@@ -61,12 +63,13 @@ pub fn run_batch_with(
     let mut scenarios = build_scenarios(base, columns, seeds)?;
     let n = scenarios.len();
     let mut results: Vec<Option<SimResult>> = vec![None; n];
-    let (mut lane_ids, scalar_ids): (Vec<usize>, Vec<usize>) =
-        (0..n).partition(|&i| fast && lane_eligible(&scenarios[i]));
-    for i in scalar_ids {
-        results[i] = Some(scenarios[i].run(0));
+    if !fast {
+        for (r, s) in results.iter_mut().zip(scenarios.iter_mut()) {
+            *r = Some(s.run(0));
+        }
     }
-    lane_ids.sort_by_key(|&i| (schedule_key(&scenarios[i]), seeds[i], i));
+    let mut lane_ids: Vec<usize> = if fast { (0..n).collect() } else { Vec::new() };
+    lane_ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
     let mut table: Option<(&Scenario, BaseTable)> = None;
     let mut start = 0;
     while start < lane_ids.len() {
@@ -74,7 +77,7 @@ pub fn run_batch_with(
         let mut end = start + 1;
         while end < lane_ids.len()
             && end - start < LANES
-            && same_schedule(first, &scenarios[lane_ids[end]])
+            && same_block(first, &scenarios[lane_ids[end]])
         {
             end += 1;
         }
@@ -84,9 +87,7 @@ pub fn run_batch_with(
             .collect();
         // One base-motion table per distinct disturbance in a run of blocks.
         let shared = block.iter().all(|s| s.disturbance == first.disturbance);
-        let reusable = table
-            .as_ref()
-            .is_some_and(|(d, _)| same_schedule(d, first) && d.disturbance == first.disturbance);
+        let reusable = table.as_ref().is_some_and(|(d, _)| same_table(d, first));
         if shared && !reusable {
             table = BaseTable::new(first).map(|t| (first, t));
         }
@@ -111,6 +112,14 @@ pub fn run_batch_with(
         out.steps += r.steps;
     }
     Ok(out)
+}
+
+/// Whether two scenarios' base-motion tables are the same samples.
+fn same_table(a: &Scenario, b: &Scenario) -> bool {
+    a.dt == b.dt
+        && a.n_steps == b.n_steps
+        && a.substeps == b.substeps
+        && a.disturbance == b.disturbance
 }
 
 /// Runs scenario i with `base` overridden by `columns[*][i]` and seed `seeds[i]`.

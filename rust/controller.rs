@@ -56,18 +56,20 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::damper::{Damper, DamperModel};
 use crate::error::{Error, Result};
 use crate::params::Params;
+use crate::real::Real;
 use crate::rng::{keyed, STREAM_SENSOR_NOISE};
 
-/// What the sensors can see at one instant.
+/// What the sensors can see at one instant (of one scenario, or of a lane
+/// block).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Measurement {
-    pub z0: f64,
-    pub v0: f64,
-    pub z1: f64,
-    pub v1: f64,
-    pub z2: f64,
-    pub v2: f64,
-    pub a2: f64,
+pub struct Measurement<R: Real = f64> {
+    pub z0: R,
+    pub v0: R,
+    pub z1: R,
+    pub v1: R,
+    pub z2: R,
+    pub v2: R,
+    pub a2: R,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,18 +78,6 @@ pub enum Measure {
     Z2MinusZ0,
     V2,
     A2,
-}
-
-impl Measure {
-    #[inline(always)]
-    fn of(self, m: &Measurement) -> f64 {
-        match self {
-            Measure::Z2 => m.z2,
-            Measure::Z2MinusZ0 => m.z2 - m.z0,
-            Measure::V2 => m.v2,
-            Measure::A2 => m.a2,
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,33 +107,6 @@ pub struct Pid {
     filter: f64,
 }
 
-impl Pid {
-    /// One sample: error e, sample period h; returns the clamped command.
-    #[inline(always)]
-    fn step(&mut self, e: f64, h: f64, damper: &Damper) -> f64 {
-        let integral = e.mul_add(h, self.integral);
-        let dd = e - self.filter;
-        let derivative = self.kd * self.n * dd;
-        self.filter = (h * self.n).mul_add(dd, self.filter);
-        let raw = self.bias + self.kp.mul_add(e, self.ki.mul_add(integral, derivative));
-        let cmd = damper.clamp(raw);
-        self.integral = match self.anti_windup {
-            AntiWindup::Clamping => {
-                let winding = (raw > damper.cmd_max) & (self.ki * e > 0.0)
-                    | (raw < damper.cmd_min) & (self.ki * e < 0.0);
-                if winding {
-                    self.integral
-                } else {
-                    integral
-                }
-            }
-            AntiWindup::BackCalculation => (h * self.kb).mul_add(cmd - raw, integral),
-            AntiWindup::None => integral,
-        };
-        cmd
-    }
-}
-
 /// Relative velocity (m/s) below which the skyhook/groundhook division is
 /// regularised: c = c_ref·v·ṡ / max(ṡ², V_EPS²).
 pub const V_EPS: f64 = 1e-6;
@@ -164,37 +127,38 @@ pub enum Variant {
 /// Skyhook's condition: the ideal sky damper's force on m2, −c_sky·v2, has
 /// the sign a passive damper can give, −c·(v2 − v1) with c ≥ 0.
 #[inline(always)]
-pub fn skyhook_on(v1: f64, v2: f64) -> bool {
-    v2 * (v2 - v1) > 0.0
+pub fn skyhook_on<R: Real>(v1: R, v2: R) -> R::Mask {
+    (v2 * (v2 - v1)).gt(R::splat(0.0))
 }
 
 /// Groundhook's condition: the ideal ground damper's force on m1, −c_g·v1,
 /// has the sign a passive damper can give, +c·(v2 − v1) with c ≥ 0.
 #[inline(always)]
-pub fn groundhook_on(v1: f64, v2: f64) -> bool {
-    -v1 * (v2 - v1) > 0.0
+pub fn groundhook_on<R: Real>(v1: R, v2: R) -> R::Mask {
+    (-v1 * (v2 - v1)).gt(R::splat(0.0))
+}
+
+/// max((v2 − v1)², V_EPS²): the guarded divisor of both coefficients.
+#[inline(always)]
+fn guarded_square<R: Real>(v1: R, v2: R) -> R {
+    let dv = v2 - v1;
+    (dv * dv).max(R::splat(V_EPS * V_EPS))
 }
 
 /// The coefficient c ≥ 0 with c·(v2 − v1) = c_sky·v2 when skyhook is on, else 0.
 #[inline(always)]
-pub fn skyhook_coefficient(v1: f64, v2: f64, c_sky: f64) -> f64 {
-    if skyhook_on(v1, v2) {
-        let dv = v2 - v1;
-        c_sky * v2 * dv / (dv * dv).max(V_EPS * V_EPS)
-    } else {
-        0.0
-    }
+pub fn skyhook_coefficient<R: Real>(v1: R, v2: R, c_sky: R) -> R {
+    let dv = v2 - v1;
+    let c = c_sky * v2 * dv / guarded_square(v1, v2);
+    R::select(skyhook_on(v1, v2), c, R::splat(0.0))
 }
 
 /// The coefficient c ≥ 0 with c·(v2 − v1) = −c_ground·v1 when groundhook is on, else 0.
 #[inline(always)]
-pub fn groundhook_coefficient(v1: f64, v2: f64, c_ground: f64) -> f64 {
-    if groundhook_on(v1, v2) {
-        let dv = v2 - v1;
-        -c_ground * v1 * dv / (dv * dv).max(V_EPS * V_EPS)
-    } else {
-        0.0
-    }
+pub fn groundhook_coefficient<R: Real>(v1: R, v2: R, c_ground: R) -> R {
+    let dv = v2 - v1;
+    let c = -c_ground * v1 * dv / guarded_square(v1, v2);
+    R::select(groundhook_on(v1, v2), c, R::splat(0.0))
 }
 
 /// Skyhook, groundhook and their hybrid, in one law: skyhook is α = 1,
@@ -217,61 +181,19 @@ impl SemiActive {
     }
 
     /// Desired damping coefficient (N·s/m, ≥ 0) of the continuous variant.
-    #[inline(always)]
     pub fn desired_coefficient(&self, v1: f64, v2: f64) -> f64 {
-        let mut c = 0.0;
-        if self.alpha > 0.0 {
-            c += self.alpha * skyhook_coefficient(v1, v2, self.c_sky);
-        }
-        if self.alpha < 1.0 {
-            c += (1.0 - self.alpha) * groundhook_coefficient(v1, v2, self.c_ground);
-        }
-        c
+        SemiConsts::<f64>::gather(|_| Some(self)).desired_coefficient(v1, v2)
     }
 
     /// Share of the way from "off" to "on" of the on-off variant, in [0, 1].
-    #[inline(always)]
     pub fn on_fraction(&self, v1: f64, v2: f64) -> f64 {
-        let mut f = 0.0;
-        if self.alpha > 0.0 && skyhook_on(v1, v2) {
-            f += self.alpha;
-        }
-        if self.alpha < 1.0 && groundhook_on(v1, v2) {
-            f += 1.0 - self.alpha;
-        }
-        f
+        SemiConsts::<f64>::gather(|_| Some(self)).on_fraction(v1, v2)
     }
 
     /// The command, in the damper's native unit and inside its range.
-    #[inline]
     pub fn command(&self, v1: f64, v2: f64, damper: &Damper) -> f64 {
-        let viscous = matches!(damper.model, DamperModel::Viscous);
-        match (self.variant, viscous) {
-            (Variant::Continuous, true) => damper.clamp(self.desired_coefficient(v1, v2)),
-            (Variant::Continuous, false) => {
-                let c_ref = self.c_ref();
-                let frac = if c_ref > 0.0 {
-                    (self.desired_coefficient(v1, v2) / c_ref).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                damper.clamp(damper.cmd_min + (damper.cmd_max - damper.cmd_min) * frac)
-            }
-            (Variant::OnOff, true) => {
-                let off = damper.clamp(0.0);
-                let on = if damper.cmd_max.is_finite() {
-                    damper.cmd_max
-                } else {
-                    self.c_ref()
-                };
-                let f = self.on_fraction(v1, v2);
-                damper.clamp(off + (on - off) * f)
-            }
-            (Variant::OnOff, false) => {
-                let f = self.on_fraction(v1, v2);
-                damper.clamp(damper.cmd_min + (damper.cmd_max - damper.cmd_min) * f)
-            }
-        }
+        let range = RangeConsts::<f64>::gather(|_| (damper, Some(self)));
+        SemiConsts::<f64>::gather(|_| Some(self)).command(v1, v2, &range)
     }
 }
 
@@ -457,37 +379,22 @@ impl Controller {
         self.cmd
     }
 
-    fn noise(&mut self) -> f64 {
-        if self.noise_rms > 0.0 {
-            let g: f64 = StandardNormal.sample(&mut self.rng);
-            self.noise_rms * g
-        } else {
-            0.0
-        }
-    }
-
     fn sample(&mut self, m: &Measurement) -> f64 {
-        let h = self.period;
-        let noise = self.noise();
-        // Semi-active laws read two sensors (v2, then v1): a second draw,
-        // taken only for them so PID's noise stream is unchanged.
-        let noise_v1 = if matches!(self.law, Law::SemiActive(_)) {
-            self.noise()
-        } else {
-            0.0
-        };
-        match &mut self.law {
-            Law::Passive { command } => *command,
-            Law::Pid(pid) => {
-                let e = -(pid.measure.of(m) + noise);
-                pid.step(e, h, &self.damper)
-            }
-            Law::SemiActive(law) => {
-                let v2 = m.v2 + noise;
-                let v1 = m.v1 + noise_v1;
-                law.command(v1, v2, &self.damper)
-            }
+        let semi = matches!(self.law, Law::SemiActive(_));
+        let (noise, noise_v1) = sensor_noise(self.noise_rms, &mut self.rng, semi);
+        let consts = LawConsts::<f64>::gather(|_| self, self.period);
+        let mut state = PidState::default();
+        if let Law::Pid(pid) = &self.law {
+            state = PidState {
+                integral: pid.integral,
+                filter: pid.filter,
+            };
         }
+        let cmd = consts.sample(&mut state, m, noise, noise_v1);
+        if let Law::Pid(pid) = &mut self.law {
+            (pid.integral, pid.filter) = (state.integral, state.filter);
+        }
+        cmd
     }
 }
 
@@ -547,6 +454,273 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
         c_ground,
         alpha,
     })
+}
+
+/// One sample's sensor noise: v2's (or the PID measure's) draw, then, for
+/// the semi-active laws that read two sensors, v1's; no draw without noise.
+pub fn sensor_noise(rms: f64, rng: &mut ChaCha8Rng, semi_active: bool) -> (f64, f64) {
+    let mut draw = || {
+        if rms > 0.0 {
+            let g: f64 = StandardNormal.sample(rng);
+            rms * g
+        } else {
+            0.0
+        }
+    };
+    let noise = draw();
+    // Taken only for the semi-active laws, so PID's noise stream is unchanged.
+    let noise_v1 = if semi_active { draw() } else { 0.0 };
+    (noise, noise_v1)
+}
+
+// ------------------------------------------------ the laws, generic over Real
+
+/// A PID's integrator and derivative filter, one per lane.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PidState<R: Real> {
+    pub integral: R,
+    pub filter: R,
+}
+
+/// A PID's gains, one per lane (zero for lanes of another law).
+#[derive(Debug, Clone, Copy)]
+pub struct PidConsts<R: Real> {
+    kp: R,
+    ki: R,
+    /// kd·n, h·n and h·kb with h the sample period.
+    kdn: R,
+    hn: R,
+    hkb: R,
+    bias: R,
+    aw_clamp: R::Mask,
+    aw_back: R::Mask,
+    m_rel: R::Mask,
+    m_v2: R::Mask,
+    m_a2: R::Mask,
+}
+
+impl<R: Real> PidConsts<R> {
+    pub fn gather<'a>(pid: impl Fn(usize) -> Option<&'a Pid>, h: f64) -> Self {
+        let get = |l: usize, f: &dyn Fn(&Pid) -> f64| pid(l).map_or(0.0, f);
+        let is = |l: usize, f: &dyn Fn(&Pid) -> bool| pid(l).is_some_and(f);
+        PidConsts {
+            kp: R::from_fn(|l| get(l, &|p| p.kp)),
+            ki: R::from_fn(|l| get(l, &|p| p.ki)),
+            kdn: R::from_fn(|l| get(l, &|p| p.kd * p.n)),
+            hn: R::from_fn(|l| get(l, &|p| h * p.n)),
+            hkb: R::from_fn(|l| get(l, &|p| h * p.kb)),
+            bias: R::from_fn(|l| get(l, &|p| p.bias)),
+            aw_clamp: R::mask_from_fn(|l| is(l, &|p| p.anti_windup == AntiWindup::Clamping)),
+            aw_back: R::mask_from_fn(|l| is(l, &|p| p.anti_windup == AntiWindup::BackCalculation)),
+            m_rel: R::mask_from_fn(|l| is(l, &|p| p.measure == Measure::Z2MinusZ0)),
+            m_v2: R::mask_from_fn(|l| is(l, &|p| p.measure == Measure::V2)),
+            m_a2: R::mask_from_fn(|l| is(l, &|p| p.measure == Measure::A2)),
+        }
+    }
+
+    /// The measured quantity.
+    #[inline(always)]
+    pub fn measure(&self, m: &Measurement<R>) -> R {
+        let zero = R::select(self.m_a2, m.a2, m.z2);
+        R::select(self.m_rel, m.z2 - m.z0, R::select(self.m_v2, m.v2, zero))
+    }
+
+    /// One sample: error e, sample period h; returns the command clamped to
+    /// [lo, hi] and updates the integrator (with its anti-windup) and filter.
+    #[inline(always)]
+    pub fn step(&self, st: &mut PidState<R>, e: R, h: R, lo: R, hi: R) -> R {
+        let integral = e.mul_add(h, st.integral);
+        let dd = e - st.filter;
+        let derivative = self.kdn * dd;
+        st.filter = self.hn.mul_add(dd, st.filter);
+        let raw = self.bias + self.kp.mul_add(e, self.ki.mul_add(integral, derivative));
+        let cmd = raw.clamp_to(lo, hi);
+        let zero = R::splat(0.0);
+        let ke = self.ki * e;
+        let winding = (raw.gt(hi) & ke.gt(zero)) | (raw.lt(lo) & ke.lt(zero));
+        let clamped = R::select(winding, st.integral, integral);
+        let back = self.hkb.mul_add(cmd - raw, integral);
+        st.integral = R::select(
+            self.aw_clamp,
+            clamped,
+            R::select(self.aw_back, back, integral),
+        );
+        cmd
+    }
+}
+
+/// The damper's command range and the on-off laws' "off" and viscous "on"
+/// commands, one per lane.
+#[derive(Debug, Clone, Copy)]
+pub struct RangeConsts<R: Real> {
+    pub lo: R,
+    pub hi: R,
+    /// Viscous damper: semi-active laws command coefficients.
+    pub viscous: bool,
+    off: R,
+    on: R,
+}
+
+impl<R: Real> RangeConsts<R> {
+    pub fn gather<'a>(lane: impl Fn(usize) -> (&'a Damper, Option<&'a SemiActive>)) -> Self {
+        RangeConsts {
+            lo: R::from_fn(|l| lane(l).0.cmd_min),
+            hi: R::from_fn(|l| lane(l).0.cmd_max),
+            viscous: matches!(lane(0).0.model, DamperModel::Viscous),
+            off: R::from_fn(|l| lane(l).0.clamp(0.0)),
+            on: R::from_fn(|l| {
+                let (d, law) = lane(l);
+                if d.cmd_max.is_finite() {
+                    d.cmd_max
+                } else {
+                    law.map_or(0.0, |s| s.c_ref())
+                }
+            }),
+        }
+    }
+}
+
+/// A semi-active law's constants, one per lane (zero for other laws).
+#[derive(Debug, Clone, Copy)]
+pub struct SemiConsts<R: Real> {
+    on_off: R::Mask,
+    alpha: R,
+    one_minus_alpha: R,
+    alpha_pos: R::Mask,
+    alpha_below_1: R::Mask,
+    c_sky: R,
+    c_ground: R,
+    c_ref: R,
+    c_ref_pos: R::Mask,
+}
+
+impl<R: Real> SemiConsts<R> {
+    pub fn gather<'a>(law: impl Fn(usize) -> Option<&'a SemiActive>) -> Self {
+        let get = |l: usize, f: &dyn Fn(&SemiActive) -> f64| law(l).map_or(0.0, f);
+        SemiConsts {
+            on_off: R::mask_from_fn(|l| law(l).is_some_and(|s| s.variant == Variant::OnOff)),
+            alpha: R::from_fn(|l| get(l, &|s| s.alpha)),
+            one_minus_alpha: R::from_fn(|l| get(l, &|s| 1.0 - s.alpha)),
+            alpha_pos: R::mask_from_fn(|l| get(l, &|s| s.alpha) > 0.0),
+            alpha_below_1: R::mask_from_fn(|l| get(l, &|s| s.alpha) < 1.0),
+            c_sky: R::from_fn(|l| get(l, &|s| s.c_sky)),
+            c_ground: R::from_fn(|l| get(l, &|s| s.c_ground)),
+            c_ref: R::from_fn(|l| get(l, &|s| s.c_ref())),
+            c_ref_pos: R::mask_from_fn(|l| get(l, &|s| s.c_ref()) > 0.0),
+        }
+    }
+
+    /// Desired damping coefficient (N·s/m, ≥ 0) of the continuous variant.
+    #[inline(always)]
+    pub fn desired_coefficient(&self, v1: R, v2: R) -> R {
+        let zero = R::splat(0.0);
+        let sky = zero + self.alpha * skyhook_coefficient(v1, v2, self.c_sky);
+        let c = R::select(self.alpha_pos, sky, zero);
+        let ground = c + self.one_minus_alpha * groundhook_coefficient(v1, v2, self.c_ground);
+        R::select(self.alpha_below_1, ground, c)
+    }
+
+    /// Share of the way from "off" to "on" of the on-off variant, in [0, 1].
+    #[inline(always)]
+    pub fn on_fraction(&self, v1: R, v2: R) -> R {
+        let zero = R::splat(0.0);
+        let f = R::select(self.alpha_pos & skyhook_on(v1, v2), zero + self.alpha, zero);
+        R::select(
+            self.alpha_below_1 & groundhook_on(v1, v2),
+            f + self.one_minus_alpha,
+            f,
+        )
+    }
+
+    /// The command, in the damper's native unit and inside its range (the
+    /// mapping of the module documentation).
+    #[inline(always)]
+    pub fn command(&self, v1: R, v2: R, r: &RangeConsts<R>) -> R {
+        let f = self.on_fraction(v1, v2);
+        let c = self.desired_coefficient(v1, v2);
+        let (continuous, on_off) = if r.viscous {
+            (
+                c.clamp_to(r.lo, r.hi),
+                (r.off + (r.on - r.off) * f).clamp_to(r.lo, r.hi),
+            )
+        } else {
+            let frac = R::select(
+                self.c_ref_pos,
+                (c / self.c_ref).clamp(0.0, 1.0),
+                R::splat(0.0),
+            );
+            (
+                (r.lo + (r.hi - r.lo) * frac).clamp_to(r.lo, r.hi),
+                (r.lo + (r.hi - r.lo) * f).clamp_to(r.lo, r.hi),
+            )
+        };
+        R::select(self.on_off, on_off, continuous)
+    }
+}
+
+/// Every law's constants, one per lane: each lane runs its own law.
+#[derive(Debug, Clone)]
+pub struct LawConsts<R: Real> {
+    passive: R::Mask,
+    /// The passive lanes' command.
+    command: R,
+    is_semi: R::Mask,
+    any_pid: bool,
+    any_semi: bool,
+    period: R,
+    pub pid: PidConsts<R>,
+    semi: SemiConsts<R>,
+    pub range: RangeConsts<R>,
+}
+
+impl<R: Real> LawConsts<R> {
+    /// Lane l's law from `controller(l)`, sampled every `period` seconds.
+    pub fn gather<'a>(controller: impl Fn(usize) -> &'a Controller, period: f64) -> Self {
+        let law = |l: usize| &controller(l).law;
+        let pid = |l: usize| match law(l) {
+            Law::Pid(p) => Some(p),
+            _ => None,
+        };
+        let semi = |l: usize| match law(l) {
+            Law::SemiActive(s) => Some(s),
+            _ => None,
+        };
+        let lanes = 0..R::WIDTH;
+        LawConsts {
+            passive: R::mask_from_fn(|l| matches!(law(l), Law::Passive { .. })),
+            command: R::from_fn(|l| match law(l) {
+                Law::Passive { command } => *command,
+                _ => 0.0,
+            }),
+            is_semi: R::mask_from_fn(|l| semi(l).is_some()),
+            any_pid: lanes.clone().any(|l| pid(l).is_some()),
+            any_semi: lanes.clone().any(|l| semi(l).is_some()),
+            period: R::splat(period),
+            pid: PidConsts::gather(pid, period),
+            semi: SemiConsts::gather(semi),
+            range: RangeConsts::gather(|l| (&controller(l).damper, semi(l))),
+        }
+    }
+
+    /// One sample of every lane's law on the (delayed) measurement `m` with
+    /// the sensor noise drawn for it; returns the new command.
+    #[inline(always)]
+    pub fn sample(&self, pid: &mut PidState<R>, m: &Measurement<R>, noise: R, noise_v1: R) -> R {
+        let r = &self.range;
+        let mut cmd = self.command;
+        if self.any_pid {
+            let e = -(self.pid.measure(m) + noise);
+            let u = self.pid.step(pid, e, self.period, r.lo, r.hi);
+            cmd = R::select(self.passive, cmd, u);
+        }
+        if self.any_semi {
+            let v2 = m.v2 + noise;
+            let v1 = m.v1 + noise_v1;
+            let u = self.semi.command(v1, v2, r);
+            cmd = R::select(self.is_semi, u, cmd);
+        }
+        cmd
+    }
 }
 
 #[cfg(test)]
@@ -856,7 +1030,7 @@ mod tests {
     }
 }
 
-/// What the lane kernel (rust/lanes.rs) needs to run this controller.
+/// What the kernel (rust/kernel.rs) needs to run this controller.
 impl Controller {
     /// Sample period (s): 1/rate_hz, or dt when sampled every step.
     pub fn sample_period(&self) -> f64 {
@@ -875,8 +1049,15 @@ impl Controller {
         ((next_t / self.dt) * (1.0 - 1e-12)).ceil() as usize
     }
 
-    /// No delay line and no sensor noise: the measurement is the state.
-    pub fn reads_state_directly(&self) -> bool {
-        self.history.len() == 1 && self.noise_rms == 0.0
+    /// The measurement delay in integration steps.
+    pub fn delay_steps(&self) -> usize {
+        self.history.len() - 1
+    }
+
+    /// The sensor noise's rms, a fresh copy of its keyed generator, and
+    /// whether each sample draws twice (the semi-active laws).
+    pub fn sensor(&self) -> (f64, ChaCha8Rng, bool) {
+        let semi = matches!(self.law, Law::SemiActive(_));
+        (self.noise_rms, self.rng.clone(), semi)
     }
 }

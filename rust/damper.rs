@@ -53,6 +53,7 @@ use nalgebra::{Complex, SMatrix, Schur};
 use crate::error::{Error, Result};
 use crate::model::{State, DAMPER0, LAG, STATE_LEN, V1, V2, Z1, Z2};
 use crate::params::Params;
+use crate::real::Real;
 use crate::select::clamp_to;
 
 /// Bouc–Wen's internal states in the state vector.
@@ -209,8 +210,8 @@ impl BoucWen {
 
     /// Force and the derivatives (ẏ, ż, u̇) at stroke x, rate xd, internal
     /// states (y, z, u) and followed voltage v; also the rate ẋ − ẏ that
-    /// drives z. The force leaves out the static preload k1·x0.
-    #[inline(always)]
+    /// drives z. The force leaves out the static preload k1·x0. (The width-1
+    /// instance of [`BoucWenConsts::eval`].)
     pub fn eval(
         &self,
         x: f64,
@@ -220,24 +221,7 @@ impl BoucWen {
         u: f64,
         v: f64,
     ) -> (f64, f64, f64, f64, f64) {
-        let alpha = self.alpha_a + self.alpha_b * u;
-        let c1 = self.c1a + self.c1b * u;
-        let c0 = self.c0a + self.c0b * u;
-        let yd = (alpha * z + c0 * xd + self.k0 * (x - y)) / (c0 + c1);
-        let w = xd - yd;
-        let az = z.abs();
-        // z·|z|^(n−1) and |z|^n; n = 2 (the published value) without powf.
-        let (zz, zn) = if self.n == 2.0 {
-            (z * az, z * z)
-        } else if self.n == 1.0 {
-            (z, az)
-        } else {
-            let p = az.powf(self.n - 1.0);
-            (z * p, az * p)
-        };
-        let zd = -self.gamma * w.abs() * zz - self.beta * w * zn + self.a * w;
-        let ud = -self.eta * (u - v);
-        (c1 * yd + self.k1 * x, yd, zd, ud, w)
+        BoucWenConsts::<f64>::gather(|_| self).eval(BwPower::of(self.n), x, xd, y, z, u, v)
     }
 }
 
@@ -634,8 +618,8 @@ impl Damper {
     }
 
     /// The damper's force at stroke s2 and rate r2; writes the derivatives of
-    /// the lag and of the internal states into `dx`.
-    #[inline(always)]
+    /// the lag and of the internal states into `dx` (the width-1 instance of
+    /// [`DamperConsts::force_and_deriv`]).
     pub fn force_and_deriv(
         &self,
         s2: f64,
@@ -650,7 +634,6 @@ impl Damper {
 
     /// [`Self::force_and_deriv`]; `GUARD` = false skips the Bouc–Wen guard
     /// (the sub-step rule linearises at the guard's edge).
-    #[inline(always)]
     fn force_and_deriv_impl<const GUARD: bool>(
         &self,
         s2: f64,
@@ -660,42 +643,231 @@ impl Damper {
         eff: f64,
         dx: &mut State,
     ) -> f64 {
-        dx[LAG] = (cmd - x[LAG]) * self.inv_tau;
+        let c = DamperConsts::<f64>::gather(|_| self);
+        let xs: [f64; STATE_LEN] = (*x).into();
+        let mut d = [0.0; STATE_LEN];
+        let f = c.force_and_deriv::<STATE_LEN, GUARD>(s2, r2, &xs, cmd, eff, &mut d);
+        for i in [LAG, BW_Y, BW_Z, BW_U] {
+            dx[i] = d[i];
+        }
+        f
+    }
+}
+
+/// How Bouc–Wen's z·|z|^(n−1) and |z|^n are formed: n = 2 (the published
+/// value) and n = 1 without powf. Uniform over a lane block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum BwPower {
+    Two,
+    One,
+    General,
+}
+
+impl BwPower {
+    pub fn of(n: f64) -> Self {
+        if n == 2.0 {
+            BwPower::Two
+        } else if n == 1.0 {
+            BwPower::One
+        } else {
+            BwPower::General
+        }
+    }
+}
+
+/// Which model a damper (or every damper of a lane block) is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum DamperKind {
+    Viscous,
+    Bingham,
+    BoucWen(BwPower),
+}
+
+impl Damper {
+    pub fn kind(&self) -> DamperKind {
         match &self.model {
-            DamperModel::Viscous => {
-                dx[BW_Y] = 0.0;
-                dx[BW_Z] = 0.0;
-                dx[BW_U] = 0.0;
-                eff * r2
+            DamperModel::Viscous => DamperKind::Viscous,
+            DamperModel::Bingham { .. } => DamperKind::Bingham,
+            DamperModel::BoucWen(bw) => DamperKind::BoucWen(BwPower::of(bw.n)),
+        }
+    }
+}
+
+/// Bouc–Wen's parameters, one per lane (negations precomputed: exact).
+#[derive(Debug, Clone, Copy)]
+pub struct BoucWenConsts<R: Real> {
+    c0a: R,
+    c0b: R,
+    k0: R,
+    c1a: R,
+    c1b: R,
+    k1: R,
+    alpha_a: R,
+    alpha_b: R,
+    neg_gamma: R,
+    beta: R,
+    a: R,
+    n_minus_1: R,
+    neg_eta: R,
+}
+
+impl<R: Real> BoucWenConsts<R> {
+    /// Lane l's parameters from `bw(l)`.
+    pub fn gather<'a>(bw: impl Fn(usize) -> &'a BoucWen) -> Self {
+        BoucWenConsts {
+            c0a: R::from_fn(|l| bw(l).c0a),
+            c0b: R::from_fn(|l| bw(l).c0b),
+            k0: R::from_fn(|l| bw(l).k0),
+            c1a: R::from_fn(|l| bw(l).c1a),
+            c1b: R::from_fn(|l| bw(l).c1b),
+            k1: R::from_fn(|l| bw(l).k1),
+            alpha_a: R::from_fn(|l| bw(l).alpha_a),
+            alpha_b: R::from_fn(|l| bw(l).alpha_b),
+            neg_gamma: R::from_fn(|l| -bw(l).gamma),
+            beta: R::from_fn(|l| bw(l).beta),
+            a: R::from_fn(|l| bw(l).a),
+            n_minus_1: R::from_fn(|l| bw(l).n - 1.0),
+            neg_eta: R::from_fn(|l| -bw(l).eta),
+        }
+    }
+
+    /// Spencer et al.'s equations (module documentation): force and
+    /// (ẏ, ż, u̇), and the rate ẋ − ẏ.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub fn eval(&self, power: BwPower, x: R, xd: R, y: R, z: R, u: R, v: R) -> (R, R, R, R, R) {
+        let alpha = self.alpha_a + self.alpha_b * u;
+        let c1 = self.c1a + self.c1b * u;
+        let c0 = self.c0a + self.c0b * u;
+        let yd = (alpha * z + c0 * xd + self.k0 * (x - y)) / (c0 + c1);
+        let w = xd - yd;
+        let az = z.abs();
+        let (zz, zn) = match power {
+            BwPower::Two => (z * az, z * z),
+            BwPower::One => (z, az),
+            BwPower::General => {
+                let p = az.powf(self.n_minus_1);
+                (z * p, az * p)
             }
+        };
+        let zd = self.neg_gamma * w.abs() * zz - self.beta * w * zn + self.a * w;
+        let ud = self.neg_eta * (u - v);
+        (c1 * yd + self.k1 * x, yd, zd, ud, w)
+    }
+}
+
+/// A damper's constants, one per lane; every lane of one model.
+#[derive(Debug, Clone)]
+pub struct DamperConsts<R: Real> {
+    pub kind: DamperKind,
+    /// Lanes whose damper lags its command (tau > 0).
+    pub lagged: R::Mask,
+    pub inv_tau: R,
+    pub cmd_min: R,
+    pub cmd_max: R,
+    /// Bingham: c0 + beta2, fy0, fy_gain, v_eps.
+    c0_beta2: R,
+    fy0: R,
+    fy_gain: R,
+    v_eps: R,
+    /// Bouc–Wen, its parallel viscous part and its guard.
+    bw: Option<BoucWenConsts<R>>,
+    beta2: R,
+    z_guard: R,
+    w_guard: R,
+}
+
+impl<R: Real> DamperConsts<R> {
+    pub fn gather<'a>(damper: impl Fn(usize) -> &'a Damper) -> Self {
+        let kind = damper(0).kind();
+        let bingham = |l: usize| match damper(l).model {
             DamperModel::Bingham {
                 c0,
                 fy0,
                 fy_gain,
                 v_eps,
-            } => {
-                dx[BW_Y] = 0.0;
-                dx[BW_Z] = 0.0;
-                dx[BW_U] = 0.0;
-                (c0 + self.beta2) * r2 + (fy0 + fy_gain * eff) * (r2 / v_eps).tanh()
+            } => [c0 + damper(l).beta2, fy0, fy_gain, v_eps],
+            _ => [0.0, 0.0, 0.0, 1.0],
+        };
+        let bw = match kind {
+            DamperKind::BoucWen(_) => Some(BoucWenConsts::gather(|l| match &damper(l).model {
+                DamperModel::BoucWen(bw) => bw,
+                _ => unreachable!("a lane block holds one damper model"),
+            })),
+            _ => None,
+        };
+        DamperConsts {
+            kind,
+            lagged: R::mask_from_fn(|l| damper(l).tau > 0.0),
+            inv_tau: R::from_fn(|l| damper(l).inv_tau),
+            cmd_min: R::from_fn(|l| damper(l).cmd_min),
+            cmd_max: R::from_fn(|l| damper(l).cmd_max),
+            c0_beta2: R::from_fn(|l| bingham(l)[0]),
+            fy0: R::from_fn(|l| bingham(l)[1]),
+            fy_gain: R::from_fn(|l| bingham(l)[2]),
+            v_eps: R::from_fn(|l| bingham(l)[3]),
+            bw,
+            beta2: R::from_fn(|l| damper(l).beta2),
+            z_guard: R::from_fn(|l| damper(l).z_guard),
+            w_guard: R::from_fn(|l| V_GUARD * damper(l).v_ref),
+        }
+    }
+
+    /// The command the damper follows now: the lag state, or the held command.
+    #[inline(always)]
+    pub fn effective_command<const N: usize>(&self, x: &[R; N], cmd: R) -> R {
+        if N > LAG {
+            R::select(self.lagged, x[LAG], cmd)
+        } else {
+            cmd
+        }
+    }
+
+    /// The damper's force at stroke s2 and rate r2, the models' one copy;
+    /// writes the derivatives of the lag and of the internal states (those
+    /// of the `N` live components) into `dx`. `GUARD` = false skips the
+    /// Bouc–Wen guard.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub fn force_and_deriv<const N: usize, const GUARD: bool>(
+        &self,
+        s2: R,
+        r2: R,
+        x: &[R; N],
+        cmd: R,
+        eff: R,
+        dx: &mut [R; N],
+    ) -> R {
+        if N > LAG {
+            dx[LAG] = (cmd - x[LAG]) * self.inv_tau;
+        }
+        match self.kind {
+            DamperKind::Viscous => eff * r2,
+            DamperKind::Bingham => {
+                self.c0_beta2 * r2 + (self.fy0 + self.fy_gain * eff) * (r2 / self.v_eps).tanh()
             }
-            DamperModel::BoucWen(bw) => {
+            DamperKind::BoucWen(power) => {
+                assert!(N == STATE_LEN, "Bouc–Wen needs its internal states");
+                let bw = self.bw.as_ref().expect("Bouc–Wen constants");
                 let z = x[BW_Z];
-                let (f, yd, zd, ud, w) = bw.eval(s2, r2, x[BW_Y], z, x[BW_U], eff);
-                if !GUARD || (z.abs() <= self.z_guard && w.abs() <= V_GUARD * self.v_ref) {
-                    dx[BW_Y] = yd;
-                    dx[BW_Z] = zd;
-                    dx[BW_U] = ud;
-                    f + self.beta2 * r2
-                } else {
+                let (f, yd, zd, ud, w) = bw.eval(power, s2, r2, x[BW_Y], z, x[BW_U], eff);
+                let force = f + self.beta2 * r2;
+                if GUARD {
                     // Past what the sub-step rule covers (a rate beyond
                     // 1.25·v_ref) or what the exact solution can reach (|z|
                     // beyond its bound): stop as "diverged", never return
                     // numbers from outside RK4's stability region.
-                    dx[BW_Y] = f64::NAN;
-                    dx[BW_Z] = f64::NAN;
-                    dx[BW_U] = f64::NAN;
-                    f64::NAN
+                    let ok = z.abs().le(self.z_guard) & w.abs().le(self.w_guard);
+                    let nan = R::splat(f64::NAN);
+                    dx[BW_Y] = R::select(ok, yd, nan);
+                    dx[BW_Z] = R::select(ok, zd, nan);
+                    dx[BW_U] = R::select(ok, ud, nan);
+                    R::select(ok, force, nan)
+                } else {
+                    dx[BW_Y] = yd;
+                    dx[BW_Z] = zd;
+                    dx[BW_U] = ud;
+                    force
                 }
             }
         }

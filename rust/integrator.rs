@@ -5,6 +5,8 @@
 
 use nalgebra::SVector;
 
+use crate::real::Real;
+
 /// A first-order system ẋ = f(x, u); `u` carries the inputs held or
 /// tabulated at the stage's time (base motion, damper command).
 pub trait OdeSystem<const N: usize> {
@@ -14,9 +16,8 @@ pub trait OdeSystem<const N: usize> {
 
 #[derive(Debug, Clone)]
 pub struct Rk4<const N: usize> {
+    /// The stage state and derivative handed to the system.
     k2: SVector<f64, N>,
-    k3: SVector<f64, N>,
-    k4: SVector<f64, N>,
     tmp: SVector<f64, N>,
 }
 
@@ -24,8 +25,6 @@ impl<const N: usize> Default for Rk4<N> {
     fn default() -> Self {
         Self {
             k2: SVector::zeros(),
-            k3: SVector::zeros(),
-            k4: SVector::zeros(),
             tmp: SVector::zeros(),
         }
     }
@@ -49,25 +48,14 @@ impl<const N: usize> Rk4<N> {
         um: &S::Input,
         u1: &S::Input,
     ) {
-        let half = 0.5 * h;
-        for i in 0..N {
-            self.tmp[i] = half.mul_add(k1[i], x[i]);
-        }
-        sys.rhs(&self.tmp, um, &mut self.k2);
-        for i in 0..N {
-            self.tmp[i] = half.mul_add(self.k2[i], x[i]);
-        }
-        sys.rhs(&self.tmp, um, &mut self.k3);
-        for i in 0..N {
-            self.tmp[i] = h.mul_add(self.k3[i], x[i]);
-        }
-        sys.rhs(&self.tmp, u1, &mut self.k4);
-        // x += h/6 (k1 + 2 k2 + 2 k3 + k4), summed in that order.
-        let h6 = h / 6.0;
-        for i in 0..N {
-            let sum = ((k1[i] + 2.0 * self.k2[i]) + 2.0 * self.k3[i]) + self.k4[i];
-            x[i] = h6.mul_add(sum, x[i]);
-        }
+        let mut xs: [f64; N] = (*x).into();
+        let k1s: [f64; N] = (*k1).into();
+        rk4_step(&mut xs, h, &k1s, |xt: &[f64; N], end, dx: &mut [f64; N]| {
+            self.tmp = SVector::from(*xt);
+            sys.rhs(&self.tmp, if end { u1 } else { um }, &mut self.k2);
+            *dx = self.k2.into();
+        });
+        *x = SVector::from(xs);
     }
 
     /// One full step, evaluating k1 itself.
@@ -84,6 +72,42 @@ impl<const N: usize> Rk4<N> {
         let mut k1 = SVector::<f64, N>::zeros();
         sys.rhs(x, u0, &mut k1);
         self.step_with_k1(sys, x, h, &k1, um, u1);
+    }
+}
+
+/// The RK4 combination, the integrator's one copy, for one scenario or a
+/// lane block (`R`): advances `x` by `h` given k1; `f(x, end, dx)` is the
+/// system at the stage state, with the inputs of t + h/2 (`end` = false) or
+/// t + h. Updates x + c·k are fused multiply-adds; the final sum is
+/// ((k1 + 2 k2) + 2 k3) + k4 in that order.
+#[inline(always)]
+pub fn rk4_step<R: Real, const N: usize>(
+    x: &mut [R; N],
+    h: f64,
+    k1: &[R; N],
+    mut f: impl FnMut(&[R; N], bool, &mut [R; N]),
+) {
+    let half = R::splat(0.5 * h);
+    let full = R::splat(h);
+    let mut tmp = *x;
+    let (mut k2, mut k3, mut k4) = (*x, *x, *x);
+    for i in 0..N {
+        tmp[i] = half.mul_add(k1[i], x[i]);
+    }
+    f(&tmp, false, &mut k2);
+    for i in 0..N {
+        tmp[i] = half.mul_add(k2[i], x[i]);
+    }
+    f(&tmp, false, &mut k3);
+    for i in 0..N {
+        tmp[i] = full.mul_add(k3[i], x[i]);
+    }
+    f(&tmp, true, &mut k4);
+    let h6 = R::splat(h / 6.0);
+    let two = R::splat(2.0);
+    for i in 0..N {
+        let sum = ((k1[i] + two * k2[i]) + two * k3[i]) + k4[i];
+        x[i] = h6.mul_add(sum, x[i]);
     }
 }
 

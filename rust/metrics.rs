@@ -1,7 +1,7 @@
 //! Online metrics of SPEC §5, accumulated point by point over
 //! [t_start_metrics, t_end] — no trajectory is stored.
 
-use crate::select::peak;
+use crate::real::Real;
 
 /// Metric columns, in output order.
 pub const METRIC_NAMES: [&str; 14] = [
@@ -44,20 +44,90 @@ impl Status {
     }
 }
 
-/// Everything the metrics need at one time point.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Point {
-    pub z0: f64,
-    pub z1: f64,
-    pub z2: f64,
-    pub v2: f64,
-    pub a2: f64,
-    pub f2: f64,
+/// Everything the metrics need at one time point (of one scenario or of a
+/// lane block).
+#[derive(Debug, Clone, Copy)]
+pub struct Point<R: Real = f64> {
+    pub z0: R,
+    pub z1: R,
+    pub z2: R,
+    pub v2: R,
+    pub a2: R,
+    pub f2: R,
     /// Damper force times stroke rate (W).
-    pub damper_power: f64,
-    pub cmd: f64,
-    pub saturated: bool,
-    pub lifted: bool,
+    pub damper_power: R,
+    pub cmd: R,
+    pub saturated: R::Mask,
+    pub lifted: R::Mask,
+}
+
+/// The running sums of every metric, one per lane: the metrics' one copy of
+/// their accumulation. Counts are kept as f64 (exact below 2^53) so a lane
+/// block's update stays SIMD.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Accumulator<R: Real> {
+    count: u64,
+    z2_peak: R,
+    z2_sq: R,
+    z2_abs: R,
+    v2_sq: R,
+    a2_sq: R,
+    a2_peak: R,
+    stroke_peak: R,
+    z0_sq: R,
+    f2_peak: R,
+    energy: R,
+    cmd_sum: R,
+    saturated: R,
+    lifted: R,
+}
+
+/// Running maximum as a select; a NaN sample is skipped, as f64::max would.
+#[inline(always)]
+fn peak<R: Real>(current: R, sample: R) -> R {
+    R::select(sample.gt(current), sample, current)
+}
+
+impl<R: Real> Accumulator<R> {
+    #[inline(always)]
+    pub fn record(&mut self, p: &Point<R>) {
+        self.count += 1;
+        let z2 = p.z2.abs();
+        self.z2_peak = peak(self.z2_peak, z2);
+        self.z2_sq = p.z2.mul_add(p.z2, self.z2_sq);
+        self.z2_abs = self.z2_abs + z2;
+        self.v2_sq = p.v2.mul_add(p.v2, self.v2_sq);
+        self.a2_sq = p.a2.mul_add(p.a2, self.a2_sq);
+        self.a2_peak = peak(self.a2_peak, p.a2.abs());
+        self.stroke_peak = peak(self.stroke_peak, (p.z2 - p.z1).abs());
+        self.z0_sq = p.z0.mul_add(p.z0, self.z0_sq);
+        self.f2_peak = peak(self.f2_peak, p.f2.abs());
+        self.energy = self.energy + p.damper_power;
+        self.cmd_sum = self.cmd_sum + p.cmd;
+        let (one, zero) = (R::splat(1.0), R::splat(0.0));
+        self.saturated = self.saturated + R::select(p.saturated, one, zero);
+        self.lifted = self.lifted + R::select(p.lifted, one, zero);
+    }
+
+    /// Lane l's sums.
+    pub fn lane(&self, l: usize) -> Metrics {
+        Metrics {
+            count: self.count,
+            z2_peak: self.z2_peak.lane(l),
+            z2_sq: self.z2_sq.lane(l),
+            z2_abs: self.z2_abs.lane(l),
+            v2_sq: self.v2_sq.lane(l),
+            a2_sq: self.a2_sq.lane(l),
+            a2_peak: self.a2_peak.lane(l),
+            stroke_peak: self.stroke_peak.lane(l),
+            z0_sq: self.z0_sq.lane(l),
+            f2_peak: self.f2_peak.lane(l),
+            energy: self.energy.lane(l),
+            cmd_sum: self.cmd_sum.lane(l),
+            saturated: self.saturated.lane(l) as u64,
+            lifted: self.lifted.lane(l) as u64,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -81,47 +151,6 @@ pub struct Metrics {
 impl Metrics {
     pub fn new() -> Self {
         Self::default()
-    }
-
-    #[inline(always)]
-    pub fn record(&mut self, p: &Point) {
-        self.count += 1;
-        let z2 = p.z2.abs();
-        self.z2_peak = peak(self.z2_peak, z2);
-        self.z2_sq = p.z2.mul_add(p.z2, self.z2_sq);
-        self.z2_abs += z2;
-        self.v2_sq = p.v2.mul_add(p.v2, self.v2_sq);
-        self.a2_sq = p.a2.mul_add(p.a2, self.a2_sq);
-        self.a2_peak = peak(self.a2_peak, p.a2.abs());
-        self.stroke_peak = peak(self.stroke_peak, (p.z2 - p.z1).abs());
-        self.z0_sq = p.z0.mul_add(p.z0, self.z0_sq);
-        self.f2_peak = peak(self.f2_peak, p.f2.abs());
-        self.energy += p.damper_power;
-        self.cmd_sum += p.cmd;
-        self.saturated += p.saturated as u64;
-        self.lifted += p.lifted as u64;
-    }
-
-    /// Accumulators summed elsewhere (the lane kernel), in field order:
-    /// z2_peak, z2_sq, z2_abs, v2_sq, a2_sq, a2_peak, stroke_peak, z0_sq,
-    /// f2_peak, energy, cmd_sum.
-    pub fn from_sums(count: u64, s: [f64; 11], saturated: u64, lifted: u64) -> Self {
-        Metrics {
-            count,
-            z2_peak: s[0],
-            z2_sq: s[1],
-            z2_abs: s[2],
-            v2_sq: s[3],
-            a2_sq: s[4],
-            a2_peak: s[5],
-            stroke_peak: s[6],
-            z0_sq: s[7],
-            f2_peak: s[8],
-            energy: s[9],
-            cmd_sum: s[10],
-            saturated,
-            lifted,
-        }
     }
 
     /// The metric values in `METRIC_NAMES` order; integrals use the step dt

@@ -4,10 +4,11 @@
 
 use nalgebra::SVector;
 
-use crate::damper::Damper;
+use crate::damper::{Damper, DamperConsts};
 use crate::error::{Error, Result};
 use crate::integrator::OdeSystem;
 use crate::params::Params;
+use crate::real::Real;
 
 /// State layout: positions and velocities, the damper's lagged command, and
 /// up to three internal damper states (Bouc–Wen's y, z and filtered voltage).
@@ -129,33 +130,6 @@ impl Plant {
         Ok(())
     }
 
-    /// Element 1's force and whether it has lifted off.
-    #[inline(always)]
-    pub fn element1(&self, s1: f64, r1: f64) -> (f64, bool) {
-        let lifted = self.contact == Contact::Unilateral && s1 > self.delta1;
-        if lifted {
-            (self.c1 * self.delta1, true)
-        } else {
-            (self.beta1.mul_add(r1, self.c1 * s1), false)
-        }
-    }
-
-    /// Whether element 2 has lifted off at extension s2.
-    #[inline(always)]
-    pub fn element2_lifted(&self, s2: f64) -> bool {
-        self.contact == Contact::Unilateral && s2 > self.delta2
-    }
-
-    /// Accelerations of m1 and m2 from the element forces.
-    #[inline(always)]
-    pub fn accelerations(&self, f1: f64, f2: f64) -> (f64, f64) {
-        let a1 = match self.equations {
-            Equations::Newton => (f2 - f1) * self.inv_m1,
-            Equations::AsPrinted => (-f2 - f1) * self.inv_m1,
-        };
-        (a1, -f2 * self.inv_m2)
-    }
-
     /// Mechanical energy of the bilateral model relative to equilibrium
     /// (kinetic plus elastic) with the foundation at z0.
     pub fn energy(&self, x: &State, z0: f64) -> f64 {
@@ -182,16 +156,16 @@ pub struct StageInput {
 }
 
 /// What the metrics and traces need at one point, beyond the state.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Outputs {
-    pub a2: f64,
+#[derive(Debug, Clone, Copy)]
+pub struct Outputs<R: Real = f64> {
+    pub a2: R,
     /// Element 2's force (spring + damper), zero-dynamic value C2·δ2 when lifted off.
-    pub f2: f64,
+    pub f2: R,
     /// The damper's force (0 when element 2 carries nothing).
-    pub damper_force: f64,
+    pub damper_force: R,
     /// The command the damper actually follows (after the lag).
-    pub effective_cmd: f64,
-    pub lifted: bool,
+    pub effective_cmd: R,
+    pub lifted: R::Mask,
 }
 
 /// Plant plus damper: the ODE the integrator advances.
@@ -202,25 +176,116 @@ pub struct Mount {
 }
 
 impl Mount {
-    /// Derivative and the point outputs in one evaluation.
-    #[inline(always)]
+    /// Derivative and the point outputs in one evaluation (the width-1
+    /// instance of [`MountConsts::eval`]).
     pub fn eval(&self, x: &State, u: &StageInput, dx: &mut State) -> Outputs {
-        let s1 = x[Z1] - u.z0;
-        let r1 = x[V1] - u.v0;
+        let c = MountConsts::<f64>::gather(|_| self);
+        let xs: [f64; STATE_LEN] = (*x).into();
+        let mut d = [0.0; STATE_LEN];
+        let out = c.eval(&xs, u.z0, u.v0, u.cmd, &mut d);
+        *dx = State::from(d);
+        out
+    }
+}
+
+/// The plant's constants, one per lane.
+#[derive(Debug, Clone, Copy)]
+pub struct PlantConsts<R: Real> {
+    pub inv_m1: R,
+    pub inv_m2: R,
+    pub c1: R,
+    pub c2: R,
+    pub beta1: R,
+    /// Lift-off thresholds; ∞ for a bilateral plant (an infinite preload
+    /// never lifts off).
+    pub delta1: R,
+    pub delta2: R,
+    /// The lifted elements' forces C1·δ1, C2·δ2.
+    pub f1_off: R,
+    pub f2_off: R,
+    /// Sign of f2 in m1's equation: +1 Newton, −1 as printed.
+    pub sgn2: R,
+}
+
+impl<R: Real> PlantConsts<R> {
+    pub fn gather<'a>(plant: impl Fn(usize) -> &'a Plant) -> Self {
+        let unilateral = |l: usize| plant(l).contact == Contact::Unilateral;
+        PlantConsts {
+            inv_m1: R::from_fn(|l| plant(l).inv_m1),
+            inv_m2: R::from_fn(|l| plant(l).inv_m2),
+            c1: R::from_fn(|l| plant(l).c1),
+            c2: R::from_fn(|l| plant(l).c2),
+            beta1: R::from_fn(|l| plant(l).beta1),
+            delta1: R::from_fn(|l| {
+                if unilateral(l) {
+                    plant(l).delta1
+                } else {
+                    f64::INFINITY
+                }
+            }),
+            delta2: R::from_fn(|l| {
+                if unilateral(l) {
+                    plant(l).delta2
+                } else {
+                    f64::INFINITY
+                }
+            }),
+            f1_off: R::from_fn(|l| plant(l).c1 * plant(l).delta1),
+            f2_off: R::from_fn(|l| plant(l).c2 * plant(l).delta2),
+            sgn2: R::from_fn(|l| match plant(l).equations {
+                Equations::Newton => 1.0,
+                Equations::AsPrinted => -1.0,
+            }),
+        }
+    }
+}
+
+/// Plant and damper constants of one scenario (R = f64) or a lane block.
+#[derive(Debug, Clone)]
+pub struct MountConsts<R: Real> {
+    pub plant: PlantConsts<R>,
+    pub damper: DamperConsts<R>,
+}
+
+impl<R: Real> MountConsts<R> {
+    /// Lane l's constants from `mount(l)`; every lane's damper must be of
+    /// one model (rust/lanes.rs groups blocks so).
+    pub fn gather<'a>(mount: impl Fn(usize) -> &'a Mount) -> Self {
+        MountConsts {
+            plant: PlantConsts::gather(|l| &mount(l).plant),
+            damper: DamperConsts::gather(|l| &mount(l).damper),
+        }
+    }
+
+    /// The mount's derivative and point outputs: the model's one copy of
+    /// its forces. `N` state components are live (4: positions and
+    /// velocities, 5: and the lag, [`STATE_LEN`]: and Bouc–Wen's states).
+    #[inline(always)]
+    pub fn eval<const N: usize>(
+        &self,
+        x: &[R; N],
+        z0: R,
+        v0: R,
+        cmd: R,
+        dx: &mut [R; N],
+    ) -> Outputs<R> {
+        let p = &self.plant;
+        let s1 = x[Z1] - z0;
+        let r1 = x[V1] - v0;
         let s2 = x[Z2] - x[Z1];
         let r2 = x[V2] - x[V1];
-        let (f1, lifted1) = self.plant.element1(s1, r1);
-        let effective_cmd = self.damper.effective_command(x, u.cmd);
+        let lifted1 = s1.gt(p.delta1);
+        let f1 = R::select(lifted1, p.f1_off, p.beta1.mul_add(r1, p.c1 * s1));
+        let effective_cmd = self.damper.effective_command(x, cmd);
         let fd = self
             .damper
-            .force_and_deriv(s2, r2, x, u.cmd, effective_cmd, dx);
-        let lifted2 = self.plant.element2_lifted(s2);
-        let (f2, damper_force) = if lifted2 {
-            (self.plant.c2 * self.plant.delta2, 0.0)
-        } else {
-            (self.plant.c2.mul_add(s2, fd), fd)
-        };
-        let (a1, a2) = self.plant.accelerations(f1, f2);
+            .force_and_deriv::<N, true>(s2, r2, x, cmd, effective_cmd, dx);
+        let lifted2 = s2.gt(p.delta2);
+        let f2 = R::select(lifted2, p.f2_off, p.c2.mul_add(s2, fd));
+        let damper_force = R::select(lifted2, R::splat(0.0), fd);
+        // (f2 − f1) or (−f2 − f1), each rounded once, as one fused op.
+        let a1 = p.sgn2.mul_add(f2, -f1) * p.inv_m1;
+        let a2 = -f2 * p.inv_m2;
         dx[Z1] = x[V1];
         dx[V1] = a1;
         dx[Z2] = x[V2];
@@ -230,7 +295,7 @@ impl Mount {
             f2,
             damper_force,
             effective_cmd,
-            lifted: lifted1 || lifted2,
+            lifted: lifted1 | lifted2,
         }
     }
 }

@@ -2,13 +2,13 @@
 //! the fixed-step loop that ties plant, damper, controller, disturbance and
 //! metrics together.
 
-use crate::controller::{Controller, Measurement};
+use crate::controller::Controller;
 use crate::damper::Damper;
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
-use crate::integrator::Rk4;
-use crate::metrics::{Metrics, Point, Status, N_METRICS};
-use crate::model::{Mount, Outputs, Plant, StageInput, State, V1, V2, Z1, Z2};
+use crate::kernel;
+use crate::metrics::{Status, N_METRICS};
+use crate::model::{Mount, Plant, State, STATE_LEN, V1, V2, Z1, Z2};
 use crate::params::Params;
 
 /// |z| beyond this (m) counts as divergence.
@@ -152,138 +152,20 @@ impl Scenario {
         self.run_impl(trace_every)
     }
 
+    /// The width-1 instance of the kernel (rust/kernel.rs).
     #[inline(always)]
     fn run_impl(&mut self, trace_every: usize) -> SimResult {
-        let dt = self.dt;
-        let n = self.n_steps;
-        let subs = self.substeps;
-        let h = dt / subs as f64;
-        let per_step = 2 * subs;
-        let mut zb = vec![0.0; per_step * BLOCK + 1];
-        let mut vb = vec![0.0; per_step * BLOCK + 1];
-        let mut block_start = 0usize;
-        let mut x = self.x0;
-        let mut k1 = State::zeros();
-        let mut scratch = State::zeros();
-        let mut rk = Rk4::new();
-        let mut metrics = Metrics::new();
         let mut trace = (trace_every > 0).then(Trace::default);
-        let needs_a2 = self.controller.needs_acceleration();
-        let first_metric_step = ((self.t_start_metrics / dt) * (1.0 - 1e-12))
-            .ceil()
-            .max(1.0) as usize;
-        let damper = &self.mount.damper;
-        let mut status = Status::Ok;
-        let mut diverged_at = f64::NAN;
-        let mut steps_done = 0u64;
-
-        for k in 0..=n {
-            if k % BLOCK == 0 && k < n {
-                block_start = k;
-                let count = BLOCK.min(n - k);
-                let len = per_step * count + 1;
-                self.disturbance
-                    .fill(k as f64 * dt, 0.5 * h, &mut zb[..len], &mut vb[..len]);
-            }
-            let j = per_step * (k - block_start);
-            let (z0, v0) = (zb[j], vb[j]);
-            let mut meas = Measurement {
-                z0,
-                v0,
-                z1: x[Z1],
-                v1: x[V1],
-                z2: x[Z2],
-                v2: x[V2],
-                a2: 0.0,
-            };
-            if needs_a2 {
-                let u = StageInput {
-                    z0,
-                    v0,
-                    cmd: self.controller.command(),
-                };
-                meas.a2 = self.mount.eval(&x, &u, &mut scratch).a2;
-            }
-            let cmd = self.controller.update(k, &meas);
-            if k == 0 {
-                damper.init_state(&mut x, cmd);
-            }
-            let u0 = StageInput { z0, v0, cmd };
-            let out: Outputs = self.mount.eval(&x, &u0, &mut k1);
-            if k >= first_metric_step {
-                metrics.record(&Point {
-                    z0,
-                    z1: x[Z1],
-                    z2: x[Z2],
-                    v2: x[V2],
-                    a2: out.a2,
-                    f2: out.f2,
-                    damper_power: out.damper_force * (x[V2] - x[V1]),
-                    cmd,
-                    saturated: cmd <= damper.cmd_min || cmd >= damper.cmd_max,
-                    lifted: out.lifted,
-                });
-            }
-            if let Some(tr) = trace.as_mut() {
-                if k % trace_every == 0 {
-                    tr.t.push(k as f64 * dt);
-                    tr.z0.push(z0);
-                    tr.v0.push(v0);
-                    tr.z1.push(x[Z1]);
-                    tr.v1.push(x[V1]);
-                    tr.z2.push(x[Z2]);
-                    tr.v2.push(x[V2]);
-                    tr.a2.push(out.a2);
-                    tr.cmd.push(cmd);
-                    tr.beta2.push(damper.coefficient(out.effective_cmd));
-                    tr.damper_force.push(out.damper_force);
-                    tr.f2.push(out.f2);
-                }
-            }
-            if k == n {
-                break;
-            }
-            for s in 0..subs {
-                let jj = j + 2 * s;
-                if s > 0 {
-                    let u = StageInput {
-                        z0: zb[jj],
-                        v0: vb[jj],
-                        cmd,
-                    };
-                    self.mount.eval(&x, &u, &mut k1);
-                }
-                let um = StageInput {
-                    z0: zb[jj + 1],
-                    v0: vb[jj + 1],
-                    cmd,
-                };
-                let u1 = StageInput {
-                    z0: zb[jj + 2],
-                    v0: vb[jj + 2],
-                    cmd,
-                };
-                rk.step_with_k1(&self.mount, &mut x, h, &k1, &um, &u1);
-            }
-            steps_done += 1;
-            let finite = x.iter().all(|v| v.is_finite());
-            if !finite || x[Z1].abs() > DIVERGENCE_LIMIT || x[Z2].abs() > DIVERGENCE_LIMIT {
-                status = Status::Diverged;
-                diverged_at = (k + 1) as f64 * dt;
-                break;
-            }
-        }
-        let values = match status {
-            Status::Ok => metrics.finish(dt),
-            Status::Diverged => [f64::NAN; N_METRICS],
+        let tr = trace.as_mut().map(|t| (t, trace_every));
+        let block = [&*self];
+        let mut r = match kernel::live_states(self) {
+            4 => kernel::run::<f64, 4>(&block, None, tr),
+            5 => kernel::run::<f64, 5>(&block, None, tr),
+            _ => kernel::run::<f64, STATE_LEN>(&block, None, tr),
         };
-        SimResult {
-            metrics: values,
-            status,
-            diverged_at,
-            steps: steps_done,
-            trace,
-        }
+        let mut r = r.pop().expect("one result");
+        r.trace = trace;
+        r
     }
 }
 

@@ -1,0 +1,381 @@
+//! The fixed-step loop, written once for any [`Real`]: `f64` runs one
+//! scenario (`Scenario::run`, with its trace), [`crate::real::Lanes`] runs a
+//! lane block of LANES scenarios side by side (rust/lanes.rs forms the blocks
+//! and picks the instruction set). Each step: base motion from a table, the
+//! (delayed, noisy) measurement, the controller's sample on its own
+//! schedule, the metrics at the step's start, then RK4 — sub-stepped when the
+//! damper needs it — and the divergence check. A lane computes exactly the
+//! operations the width-1 instance computes, so a scenario's result is the
+//! same bits whichever lane, block or chunk it ran in.
+
+use rand_chacha::ChaCha8Rng;
+
+use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
+use crate::damper::{DamperKind, BW_U, BW_Y, BW_Z};
+use crate::disturbance::{fill_unit, Disturbance};
+use crate::integrator::rk4_step;
+use crate::metrics::{Accumulator, Point, Status, N_METRICS};
+use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
+use crate::real::Real;
+use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
+
+/// Live state components of a scenario: 4 (positions and velocities), 5
+/// (and the damper's lag) or 8 (and Bouc–Wen's internal states).
+pub fn live_states(s: &Scenario) -> usize {
+    match s.mount.damper.kind() {
+        DamperKind::BoucWen(_) => crate::model::STATE_LEN,
+        _ if s.mount.damper.tau > 0.0 => LAG + 1,
+        _ => LAG,
+    }
+}
+
+/// A run's whole base motion, tabulated block by block exactly as the loop
+/// fills it (same block starts, same bits), so every lane block of a chunk
+/// that sees one disturbance — common random numbers: one replicate — shares
+/// one table instead of summing its components again.
+pub struct BaseTable {
+    z: Vec<f64>,
+    v: Vec<f64>,
+    stride: usize,
+}
+
+/// Runs with more half-step samples than this tabulate block by block
+/// instead (memory cap: 32 MiB per table).
+pub const MAX_TABLE_SAMPLES: usize = 1 << 21;
+
+impl BaseTable {
+    pub fn new(s: &Scenario) -> Option<Self> {
+        let n = s.n_steps;
+        let per_step = 2 * s.substeps;
+        let stride = per_step * BLOCK + 1;
+        let blocks = n.div_ceil(BLOCK);
+        if blocks.saturating_mul(stride) > MAX_TABLE_SAMPLES {
+            return None;
+        }
+        let h = s.dt / s.substeps as f64;
+        let mut z = vec![0.0; blocks * stride];
+        let mut v = vec![0.0; blocks * stride];
+        for b in 0..blocks {
+            let k = b * BLOCK;
+            let m = per_step * BLOCK.min(n - k) + 1;
+            let at = b * stride;
+            s.disturbance.fill(
+                k as f64 * s.dt,
+                0.5 * h,
+                &mut z[at..at + m],
+                &mut v[at..at + m],
+            );
+        }
+        Some(BaseTable { z, v, stride })
+    }
+}
+
+/// Where a block's base motion comes from, refilled every BLOCK steps.
+enum Base<'a, R: Real> {
+    /// One realisation for every lane: a whole-run table, or filled here.
+    Shared {
+        dist: &'a Disturbance,
+        table: Option<&'a BaseTable>,
+        at: usize,
+        z: Vec<f64>,
+        v: Vec<f64>,
+    },
+    /// Harmonics of one frequency: one unit phasor, each lane its own
+    /// amplitude and phase (`HarmonicCoefficients::apply`, lane by lane).
+    Phased {
+        freq: f64,
+        a: R,
+        b: R,
+        d: R,
+        z: Vec<f64>,
+        v: Vec<f64>,
+    },
+    /// Every lane its own realisation.
+    PerLane {
+        dists: Vec<&'a Disturbance>,
+        z: Vec<R>,
+        v: Vec<R>,
+        zs: Vec<f64>,
+        vs: Vec<f64>,
+    },
+}
+
+impl<'a, R: Real> Base<'a, R> {
+    fn new(lane: impl Fn(usize) -> &'a Scenario, table: Option<&'a BaseTable>, len: usize) -> Self {
+        let d0 = &lane(0).disturbance;
+        if (0..R::WIDTH).all(|l| lane(l).disturbance == *d0) {
+            return Base::Shared {
+                dist: d0,
+                table,
+                at: 0,
+                z: vec![0.0; if table.is_some() { 0 } else { len }],
+                v: vec![0.0; if table.is_some() { 0 } else { len }],
+            };
+        }
+        if let Some((freq, _)) = d0.harmonic_parts() {
+            let parts: Vec<_> = (0..R::WIDTH)
+                .map(|l| lane(l).disturbance.harmonic_parts())
+                .collect();
+            if parts.iter().all(|p| p.is_some_and(|(f, _)| f == freq)) {
+                let c = |l: usize| parts[l].expect("checked").1;
+                return Base::Phased {
+                    freq,
+                    a: R::from_fn(|l| c(l).a),
+                    b: R::from_fn(|l| c(l).b),
+                    d: R::from_fn(|l| c(l).d),
+                    z: vec![0.0; len],
+                    v: vec![0.0; len],
+                };
+            }
+        }
+        Base::PerLane {
+            dists: (0..R::WIDTH).map(|l| &lane(l).disturbance).collect(),
+            z: vec![R::splat(0.0); len],
+            v: vec![R::splat(0.0); len],
+            zs: vec![0.0; len],
+            vs: vec![0.0; len],
+        }
+    }
+
+    /// The samples of the BLOCK steps from step k: m half-step samples from t0.
+    fn refill(&mut self, k: usize, t0: f64, step: f64, m: usize) {
+        match self {
+            Base::Shared {
+                dist,
+                table,
+                at,
+                z,
+                v,
+            } => match table {
+                Some(t) => *at = (k / BLOCK) * t.stride,
+                None => dist.fill(t0, step, &mut z[..m], &mut v[..m]),
+            },
+            Base::Phased { freq, z, v, .. } => fill_unit(*freq, t0, step, &mut z[..m], &mut v[..m]),
+            Base::PerLane {
+                dists,
+                z,
+                v,
+                zs,
+                vs,
+            } => {
+                for (l, dist) in dists.iter().enumerate() {
+                    dist.fill(t0, step, &mut zs[..m], &mut vs[..m]);
+                    for j in 0..m {
+                        z[j].set_lane(l, zs[j]);
+                        v[j].set_lane(l, vs[j]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// (z0, ż0) of every lane at half-step sample j of the current block.
+    #[inline(always)]
+    fn at(&self, j: usize) -> (R, R) {
+        match self {
+            Base::Shared {
+                table: Some(t), at, ..
+            } => (R::splat(t.z[at + j]), R::splat(t.v[at + j])),
+            Base::Shared { z, v, .. } => (R::splat(z[j]), R::splat(v[j])),
+            Base::Phased { a, b, d, z, v, .. } => {
+                let (u, w) = (R::splat(z[j]), R::splat(v[j]));
+                (a.mul_add(u, *b * w), a.mul_add(w, -(*d * u)))
+            }
+            Base::PerLane { z, v, .. } => (z[j], v[j]),
+        }
+    }
+}
+
+/// Runs `block` (1..=R::WIDTH scenarios of one schedule, damper model and
+/// delay, `N` live state components; missing lanes repeat the last
+/// scenario, their results dropped); `table`: the block's shared base motion
+/// when every lane sees the same one; `trace`: record lane 0 every so many
+/// steps.
+#[inline(always)]
+pub fn run<R: Real, const N: usize>(
+    block: &[&Scenario],
+    table: Option<&BaseTable>,
+    mut trace: Option<(&mut Trace, usize)>,
+) -> Vec<SimResult> {
+    let used = block.len();
+    assert!(used >= 1 && used <= R::WIDTH);
+    let lane = |l: usize| block[l.min(used - 1)];
+    let s0 = block[0];
+    let dt = s0.dt;
+    let n = s0.n_steps;
+    let subs = s0.substeps;
+    let h = dt / subs as f64;
+    let per_step = 2 * subs;
+    let period = s0.controller.sample_period();
+    let mount = MountConsts::<R>::gather(|l| &lane(l).mount);
+    let law = LawConsts::<R>::gather(|l| &lane(l).controller, period);
+    let bouc_wen = matches!(mount.damper.kind, DamperKind::BoucWen(_));
+    let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
+    let needs_a2 = block.iter().any(|s| s.controller.needs_acceleration());
+    // The delay line: one measurement per step.
+    let delay = s0.controller.delay_steps();
+    let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
+    let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
+        (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
+    let noisy = sensors.iter().any(|s| s.0 > 0.0);
+    let mut base = Base::<R>::new(lane, table, per_step * BLOCK + 1);
+
+    let zero = R::splat(0.0);
+    let mut x: [R; N] = std::array::from_fn(|i| R::from_fn(|l| lane(l).x0[i]));
+    let mut k1 = x;
+    let mut scratch = x;
+    let mut pid = PidState::<R>::default();
+    let mut cmd = zero;
+    let mut samples = 0u64;
+    let mut next_sample = 0usize;
+    let mut acc = Accumulator::<R>::default();
+    // Step at which each lane diverged (0: not yet), as f64 so the check
+    // stays a select; a diverged lane computes on, its result dropped.
+    let mut diverged_step = zero;
+    let mut block_start = 0usize;
+
+    for k in 0..=n {
+        if k % BLOCK == 0 && k < n {
+            block_start = k;
+            let m = per_step * BLOCK.min(n - k) + 1;
+            base.refill(k, k as f64 * dt, 0.5 * h, m);
+        }
+        let j = per_step * (k - block_start);
+        let (z0, v0) = base.at(j);
+        // What the sensors see: the state, and m2's acceleration under the
+        // command still held when the law reads it.
+        let a2 = if needs_a2 {
+            mount.eval(&x, z0, v0, cmd, &mut scratch).a2
+        } else {
+            zero
+        };
+        let now = Measurement {
+            z0,
+            v0,
+            z1: x[Z1],
+            v1: x[V1],
+            z2: x[Z2],
+            v2: x[V2],
+            a2,
+        };
+        let seen = if delay == 0 {
+            now
+        } else {
+            // `delay` steps ago (the first measurement before then).
+            let len = delay + 1;
+            ring[k % len] = now;
+            ring[if k >= delay { (k - delay) % len } else { 0 }]
+        };
+        if k >= next_sample {
+            let (mut noise, mut noise_v1) = (zero, zero);
+            if noisy {
+                for (l, (rms, rng, semi)) in sensors.iter_mut().enumerate() {
+                    let (a, b) = sensor_noise(*rms, rng, *semi);
+                    noise.set_lane(l, a);
+                    noise_v1.set_lane(l, b);
+                }
+            }
+            cmd = law.sample(&mut pid, &seen, noise, noise_v1);
+            samples += 1;
+            next_sample = s0.controller.sample_step(samples);
+        }
+        if k == 0 {
+            // The damper at rest on the first command: the lag there,
+            // Bouc–Wen with y = stroke, z = 0, u = command.
+            if N > LAG {
+                x[LAG] = cmd;
+            }
+            if bouc_wen {
+                x[BW_Y] = x[Z2] - x[Z1];
+                x[BW_Z] = zero;
+                x[BW_U] = cmd;
+            }
+        }
+        let out = mount.eval(&x, z0, v0, cmd, &mut k1);
+        if k >= first_metric_step {
+            acc.record(&Point {
+                z0,
+                z1: x[Z1],
+                z2: x[Z2],
+                v2: x[V2],
+                a2: out.a2,
+                f2: out.f2,
+                damper_power: out.damper_force * (x[V2] - x[V1]),
+                cmd,
+                saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
+                lifted: out.lifted,
+            });
+        }
+        if let Some((tr, every)) = trace.as_mut() {
+            if k % *every == 0 {
+                tr.t.push(k as f64 * dt);
+                tr.z0.push(z0.lane(0));
+                tr.v0.push(v0.lane(0));
+                tr.z1.push(x[Z1].lane(0));
+                tr.v1.push(x[V1].lane(0));
+                tr.z2.push(x[Z2].lane(0));
+                tr.v2.push(x[V2].lane(0));
+                tr.a2.push(out.a2.lane(0));
+                tr.cmd.push(cmd.lane(0));
+                tr.beta2
+                    .push(s0.mount.damper.coefficient(out.effective_cmd.lane(0)));
+                tr.damper_force.push(out.damper_force.lane(0));
+                tr.f2.push(out.f2.lane(0));
+            }
+        }
+        if k == n {
+            break;
+        }
+        for s in 0..subs {
+            let jj = j + 2 * s;
+            if s > 0 {
+                let (zs, vs) = base.at(jj);
+                mount.eval(&x, zs, vs, cmd, &mut k1);
+            }
+            let (zm, vm) = base.at(jj + 1);
+            let (ze, ve) = base.at(jj + 2);
+            let k1s = k1;
+            rk4_step(&mut x, h, &k1s, |xt, end, dx| {
+                let (zb, vb) = if end { (ze, ve) } else { (zm, vm) };
+                mount.eval(xt, zb, vb, cmd, dx);
+            });
+        }
+        let limit = R::splat(DIVERGENCE_LIMIT);
+        let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
+        for xi in &x {
+            ok = ok & xi.is_finite();
+        }
+        let first = !ok & diverged_step.eq(zero);
+        diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
+        if R::WIDTH == 1 {
+            if !R::all(ok) {
+                break;
+            }
+        } else if (k + 1) % BLOCK == 0 && R::all(diverged_step.gt(zero)) {
+            break;
+        }
+    }
+
+    (0..used)
+        .map(|l| {
+            let d = diverged_step.lane(l);
+            if d > 0.0 {
+                SimResult {
+                    metrics: [f64::NAN; N_METRICS],
+                    status: Status::Diverged,
+                    diverged_at: d * dt,
+                    steps: d as u64,
+                    trace: None,
+                }
+            } else {
+                SimResult {
+                    metrics: acc.lane(l).finish(dt),
+                    status: Status::Ok,
+                    diverged_at: f64::NAN,
+                    steps: n as u64,
+                    trace: None,
+                }
+            }
+        })
+        .collect()
+}

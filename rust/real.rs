@@ -1,0 +1,442 @@
+//! The number type the physics is written in: `f64` for one scenario, or
+//! [`Lanes`], LANES scenarios side by side (structure of arrays). Every
+//! operation of `Lanes` is the `f64` operation applied lane by lane, so a lane
+//! computes exactly the bits the scalar instance computes; written as plain
+//! loops over a cache-line-aligned array, each compiles to SIMD in whichever
+//! instruction set the caller was compiled for (rust/lanes.rs instantiates
+//! the kernel for AVX-512, AVX2 + FMA and portable code).
+//!
+//! Selects are bit blends that always write (`select`), comparisons give
+//! masks, and there is no branching on a value: a condition that differs
+//! between lanes is a mask, one that is uniform over a lane block is a plain
+//! `bool` of the block (see rust/lanes.rs for how blocks are formed).
+
+use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
+
+use crate::select::{blend, clamp_to};
+
+/// Scenarios per lane block.
+pub const LANES: usize = 16;
+
+/// The arithmetic the physics needs, for one value or a block of lanes.
+pub trait Real:
+    Copy
+    + Default
+    + std::fmt::Debug
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    type Mask: Copy
+        + std::fmt::Debug
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
+    /// Scenarios in one value.
+    const WIDTH: usize;
+
+    fn splat(v: f64) -> Self;
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self;
+    fn lane(&self, l: usize) -> f64;
+    fn set_lane(&mut self, l: usize, v: f64);
+
+    /// self·a + b with one rounding.
+    fn mul_add(self, a: Self, b: Self) -> Self;
+    fn abs(self) -> Self;
+    /// `f64::max` lane by lane (a NaN operand yields the other).
+    fn max(self, o: Self) -> Self;
+    /// `f64::clamp` lane by lane (NaN stays NaN).
+    fn clamp(self, lo: f64, hi: f64) -> Self;
+    /// [`clamp_to`] lane by lane: two selects, NaN maps to `lo`.
+    fn clamp_to(self, lo: Self, hi: Self) -> Self;
+    fn tanh(self) -> Self;
+    fn powf(self, e: Self) -> Self;
+
+    fn gt(self, o: Self) -> Self::Mask;
+    fn lt(self, o: Self) -> Self::Mask;
+    fn ge(self, o: Self) -> Self::Mask;
+    fn le(self, o: Self) -> Self::Mask;
+    fn eq(self, o: Self) -> Self::Mask;
+    fn is_finite(self) -> Self::Mask;
+    /// `if m { a } else { b }`, lane by lane.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    fn mask(b: bool) -> Self::Mask;
+    fn mask_from_fn(f: impl FnMut(usize) -> bool) -> Self::Mask;
+    fn mask_lane(m: Self::Mask, l: usize) -> bool;
+    fn all(m: Self::Mask) -> bool;
+}
+
+impl Real for f64 {
+    type Mask = bool;
+    const WIDTH: usize = 1;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        f(0)
+    }
+    #[inline(always)]
+    fn lane(&self, _: usize) -> f64 {
+        *self
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, _: usize, v: f64) {
+        *self = v;
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        f64::mul_add(self, a, b)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        f64::max(self, o)
+    }
+    #[inline(always)]
+    fn clamp(self, lo: f64, hi: f64) -> Self {
+        f64::clamp(self, lo, hi)
+    }
+    #[inline(always)]
+    fn clamp_to(self, lo: Self, hi: Self) -> Self {
+        clamp_to(self, lo, hi)
+    }
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        f64::tanh(self)
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        f64::powf(self, e)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> bool {
+        self > o
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> bool {
+        self >= o
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> bool {
+        self <= o
+    }
+    #[inline(always)]
+    fn eq(self, o: Self) -> bool {
+        self == o
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+    #[inline(always)]
+    fn select(m: bool, a: Self, b: Self) -> Self {
+        if m {
+            a
+        } else {
+            b
+        }
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> bool {
+        b
+    }
+    #[inline(always)]
+    fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> bool {
+        f(0)
+    }
+    #[inline(always)]
+    fn mask_lane(m: bool, _: usize) -> bool {
+        m
+    }
+    #[inline(always)]
+    fn all(m: bool) -> bool {
+        m
+    }
+}
+
+/// One value per lane, aligned to a cache line so every SIMD load and store
+/// of a lane array is whole (an unaligned [f64; 16] on the stack splits
+/// AVX-512 accesses across lines: seen as ±25 % from process to process).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
+pub struct Lanes(pub [f64; LANES]);
+
+/// One condition per lane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(16))]
+pub struct LaneMask(pub [bool; LANES]);
+
+impl Default for Lanes {
+    fn default() -> Self {
+        Lanes([0.0; LANES])
+    }
+}
+
+impl std::ops::Index<usize> for Lanes {
+    type Output = f64;
+    #[inline(always)]
+    fn index(&self, l: usize) -> &f64 {
+        &self.0[l]
+    }
+}
+
+impl std::ops::IndexMut<usize> for Lanes {
+    #[inline(always)]
+    fn index_mut(&mut self, l: usize) -> &mut f64 {
+        &mut self.0[l]
+    }
+}
+
+macro_rules! lanewise_binary {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for Lanes {
+            type Output = Lanes;
+            #[inline(always)]
+            fn $f(self, o: Lanes) -> Lanes {
+                let mut r = self;
+                for l in 0..LANES {
+                    r.0[l] = self.0[l] $op o.0[l];
+                }
+                r
+            }
+        }
+    };
+}
+lanewise_binary!(Add, add, +);
+lanewise_binary!(Sub, sub, -);
+lanewise_binary!(Mul, mul, *);
+lanewise_binary!(Div, div, /);
+
+impl Neg for Lanes {
+    type Output = Lanes;
+    #[inline(always)]
+    fn neg(self) -> Lanes {
+        let mut r = self;
+        for l in 0..LANES {
+            r.0[l] = -self.0[l];
+        }
+        r
+    }
+}
+
+macro_rules! maskwise_binary {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for LaneMask {
+            type Output = LaneMask;
+            #[inline(always)]
+            fn $f(self, o: LaneMask) -> LaneMask {
+                let mut r = self;
+                for l in 0..LANES {
+                    r.0[l] = self.0[l] $op o.0[l];
+                }
+                r
+            }
+        }
+    };
+}
+maskwise_binary!(BitAnd, bitand, &);
+maskwise_binary!(BitOr, bitor, |);
+
+impl Not for LaneMask {
+    type Output = LaneMask;
+    #[inline(always)]
+    fn not(self) -> LaneMask {
+        let mut r = self;
+        for l in 0..LANES {
+            r.0[l] = !self.0[l];
+        }
+        r
+    }
+}
+
+macro_rules! lanewise_map {
+    ($self:ident, $l:ident, $e:expr) => {{
+        let mut r = $self;
+        for $l in 0..LANES {
+            r.0[$l] = $e;
+        }
+        r
+    }};
+}
+
+macro_rules! lanewise_cmp {
+    ($a:ident, $b:ident, $op:tt) => {{
+        let mut m = LaneMask([false; LANES]);
+        for l in 0..LANES {
+            m.0[l] = $a.0[l] $op $b.0[l];
+        }
+        m
+    }};
+}
+
+impl Real for Lanes {
+    type Mask = LaneMask;
+    const WIDTH: usize = LANES;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Lanes([v; LANES])
+    }
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        Lanes(std::array::from_fn(f))
+    }
+    #[inline(always)]
+    fn lane(&self, l: usize) -> f64 {
+        self.0[l]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, l: usize, v: f64) {
+        self.0[l] = v;
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        lanewise_map!(self, l, self.0[l].mul_add(a.0[l], b.0[l]))
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        lanewise_map!(self, l, self.0[l].abs())
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        lanewise_map!(self, l, self.0[l].max(o.0[l]))
+    }
+    #[inline(always)]
+    fn clamp(self, lo: f64, hi: f64) -> Self {
+        lanewise_map!(self, l, self.0[l].clamp(lo, hi))
+    }
+    #[inline(always)]
+    fn clamp_to(self, lo: Self, hi: Self) -> Self {
+        lanewise_map!(self, l, clamp_to(self.0[l], lo.0[l], hi.0[l]))
+    }
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        lanewise_map!(self, l, self.0[l].tanh())
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        lanewise_map!(self, l, self.0[l].powf(e.0[l]))
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> LaneMask {
+        lanewise_cmp!(self, o, >)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> LaneMask {
+        lanewise_cmp!(self, o, <)
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> LaneMask {
+        lanewise_cmp!(self, o, >=)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> LaneMask {
+        lanewise_cmp!(self, o, <=)
+    }
+    #[inline(always)]
+    fn eq(self, o: Self) -> LaneMask {
+        lanewise_cmp!(self, o, ==)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> LaneMask {
+        let mut m = LaneMask([false; LANES]);
+        for l in 0..LANES {
+            m.0[l] = self.0[l].is_finite();
+        }
+        m
+    }
+    #[inline(always)]
+    fn select(m: LaneMask, a: Self, b: Self) -> Self {
+        // A blend that always writes: a select that may keep the old value
+        // compiles to a masked store (vmaskmovpd, slow).
+        lanewise_map!(a, l, blend(m.0[l], a.0[l], b.0[l]))
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> LaneMask {
+        LaneMask([b; LANES])
+    }
+    #[inline(always)]
+    fn mask_from_fn(f: impl FnMut(usize) -> bool) -> LaneMask {
+        LaneMask(std::array::from_fn(f))
+    }
+    #[inline(always)]
+    fn mask_lane(m: LaneMask, l: usize) -> bool {
+        m.0[l]
+    }
+    #[inline(always)]
+    fn all(m: LaneMask) -> bool {
+        m.0.iter().all(|&b| b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lanes_compute_the_scalar_bits() {
+        let xs = [
+            -1.5,
+            0.0,
+            -0.0,
+            1e-300,
+            3.25,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            7e10,
+            -2.0,
+            0.5,
+            1.0,
+            -3e-5,
+            2.0,
+            9.0,
+            -9.0,
+        ];
+        let a = Lanes(xs);
+        let b = Lanes(std::array::from_fn(|l| xs[(l * 7 + 3) % LANES]));
+        let c = Lanes(std::array::from_fn(|l| xs[(l * 5 + 1) % LANES]));
+        let same = |v: Lanes, f: &dyn Fn(usize) -> f64| {
+            for l in 0..LANES {
+                assert_eq!(v[l].to_bits(), f(l).to_bits(), "lane {l}");
+            }
+        };
+        same(a + b, &|l| xs[l] + b[l]);
+        same(a - b, &|l| xs[l] - b[l]);
+        same(a * b, &|l| xs[l] * b[l]);
+        same(a / b, &|l| xs[l] / b[l]);
+        same(-a, &|l| -xs[l]);
+        same(a.mul_add(b, c), &|l| xs[l].mul_add(b[l], c[l]));
+        same(a.max(b), &|l| xs[l].max(b[l]));
+        same(a.clamp(-1.0, 2.0), &|l| xs[l].clamp(-1.0, 2.0));
+        same(a.clamp_to(b, c), &|l| clamp_to(xs[l], b[l], c[l]));
+        same(a.tanh(), &|l| xs[l].tanh());
+        same(a.abs(), &|l| xs[l].abs());
+        same(Lanes::select(a.gt(b), a, c), &|l| {
+            if xs[l] > b[l] {
+                xs[l]
+            } else {
+                c[l]
+            }
+        });
+        same(Lanes::select(!a.le(b), a, c), &|l| {
+            if !(xs[l] <= b[l]) {
+                xs[l]
+            } else {
+                c[l]
+            }
+        });
+    }
+}
