@@ -63,7 +63,11 @@ from mrsweep import _core
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 BENCH_TOML = HERE / "bench.toml"
-PERF_REFERENCE = REPO.parent / "shared" / "perf-reference"
+# The hand-written C reference: MRSWEEP_PERF_REFERENCE, else the directory
+# beside the repository (benches/README.md says where it comes from).
+PERF_REFERENCE = Path(
+    os.environ.get("MRSWEEP_PERF_REFERENCE", REPO.parent / "shared" / "perf-reference")
+)
 
 # The SPEC §5 metric columns, in the core's order.
 METRICS = list(_core.METRIC_NAMES)

@@ -4,13 +4,15 @@
 //!
 //! Scenarios are sorted by block key (rust/lanes.rs) and seed, so a lane
 //! block shares one base-motion table under common random numbers (one per
-//! replicate, reused by every block of that replicate), and run LANES at a
-//! time. The lanes and the width-1 path give the same bits, so neither the
+//! replicate, reused by every block of that replicate), and run a lane block
+//! at a time. The lanes and the width-1 path give the same bits, so neither the
 //! chunking nor the grouping changes any result.
 
 use crate::error::{Error, Result};
-use crate::kernel::BaseTable;
-use crate::lanes::{block_key, run_block, same_block, LANES};
+use std::rc::Rc;
+
+use crate::kernel::{one_frequency, table_for, BaseTable};
+use crate::lanes::{block_key, block_lanes, run_block, same_block};
 use crate::metrics::N_METRICS;
 use crate::params::Params;
 use crate::scenario::{Scenario, SimResult};
@@ -70,13 +72,13 @@ pub fn run_batch_with(
     }
     let mut lane_ids: Vec<usize> = if fast { (0..n).collect() } else { Vec::new() };
     lane_ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
-    let mut table: Option<(&Scenario, BaseTable)> = None;
+    let lanes = block_lanes();
     let mut start = 0;
     while start < lane_ids.len() {
         let first = &scenarios[lane_ids[start]];
         let mut end = start + 1;
         while end < lane_ids.len()
-            && end - start < LANES
+            && end - start < lanes
             && same_block(first, &scenarios[lane_ids[end]])
         {
             end += 1;
@@ -85,14 +87,23 @@ pub fn run_batch_with(
             .iter()
             .map(|&i| &scenarios[i])
             .collect();
-        // One base-motion table per distinct disturbance in a run of blocks.
+        // Whole-run tables from the per-thread cache: one when the block
+        // shares a realisation, else one per lane (harmonics of one
+        // frequency share a unit phasor instead).
         let shared = block.iter().all(|s| s.disturbance == first.disturbance);
-        let reusable = table.as_ref().is_some_and(|(d, _)| same_table(d, first));
-        if shared && !reusable {
-            table = BaseTable::new(first).map(|t| (first, t));
-        }
-        let tab = table.as_ref().filter(|_| shared).map(|(_, t)| t);
-        for (&i, r) in lane_ids[start..end].iter().zip(run_block(&block, tab)) {
+        let tables: Option<Vec<Rc<BaseTable>>> = if shared {
+            table_for(first).map(|t| vec![t])
+        } else if one_frequency(&block) {
+            None
+        } else {
+            block.iter().map(|s| table_for(s)).collect()
+        };
+        let refs: Option<Vec<&BaseTable>> =
+            tables.as_ref().map(|t| t.iter().map(|t| &**t).collect());
+        for (&i, r) in lane_ids[start..end]
+            .iter()
+            .zip(run_block(&block, refs.as_deref()))
+        {
             results[i] = Some(r);
         }
         start = end;
@@ -112,14 +123,6 @@ pub fn run_batch_with(
         out.steps += r.steps;
     }
     Ok(out)
-}
-
-/// Whether two scenarios' base-motion tables are the same samples.
-fn same_table(a: &Scenario, b: &Scenario) -> bool {
-    a.dt == b.dt
-        && a.n_steps == b.n_steps
-        && a.substeps == b.substeps
-        && a.disturbance == b.disturbance
 }
 
 /// Runs scenario i with `base` overridden by `columns[*][i]` and seed `seeds[i]`.

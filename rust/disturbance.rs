@@ -510,6 +510,34 @@ impl Disturbance {
     /// z[k], v[k] = z0, ż0 at t0 + k*step for k in 0..z.len() (both slices are
     /// filled up to the shorter length).
     pub fn fill(&self, t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
+        // The sums of sines compiled for the lanes' instruction set: 4–8
+        // components per vector op instead of 2. No operation is fused that
+        // is not written as mul_add, so every variant gives the same bits.
+        #[cfg(target_arch = "x86_64")]
+        match crate::lanes::chosen_isa() {
+            // SAFETY: chosen_isa checked the CPU supports AVX-512F and FMA.
+            crate::lanes::ISA_AVX512 => return unsafe { self.fill_avx512(t0, step, z, v) },
+            // SAFETY: chosen_isa checked the CPU supports AVX2 and FMA.
+            crate::lanes::ISA_AVX2 => return unsafe { self.fill_avx2(t0, step, z, v) },
+            _ => {}
+        }
+        self.fill_impl(t0, step, z, v)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn fill_avx512(&self, t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
+        self.fill_impl(t0, step, z, v)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn fill_avx2(&self, t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
+        self.fill_impl(t0, step, z, v)
+    }
+
+    #[inline(always)]
+    fn fill_impl(&self, t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
         let n = z.len().min(v.len());
         let (z, v) = (&mut z[..n], &mut v[..n]);
         match self {
@@ -567,6 +595,7 @@ impl HarmonicCoefficients {
 
 /// The unit phasor (sin ωt, ω·cos ωt) of frequency `freq_hz` at
 /// t0 + k·step: the shared table of every harmonic of that frequency.
+#[inline(always)]
 pub fn fill_unit(freq_hz: f64, t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
     let n = z.len().min(v.len());
     fill_tones(
@@ -649,6 +678,7 @@ fn advance<const L: usize, const S: usize>(packs: &mut [Pack<L>]) -> [[f64; 3]; 
 }
 
 /// Phasor-recurrence tabulation of Σ A sin(ωt + φ) (see the module doc).
+#[inline(always)]
 fn fill_tones(tones: &[Tone], t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
     // Lane count: wide for many components, no padding waste for a few.
     if tones.len() >= LANES {
@@ -660,6 +690,7 @@ fn fill_tones(tones: &[Tone], t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) 
     }
 }
 
+#[inline(always)]
 fn fill_tones_in<const L: usize>(tones: &[Tone], t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
     const S: usize = 4;
     let mut packs = vec![Pack::<L>::IDLE; tones.len().div_ceil(L)];

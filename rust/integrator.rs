@@ -14,25 +14,13 @@ pub trait OdeSystem<const N: usize> {
     fn rhs(&self, x: &SVector<f64, N>, u: &Self::Input, dx: &mut SVector<f64, N>);
 }
 
-#[derive(Debug, Clone)]
-pub struct Rk4<const N: usize> {
-    /// The stage state and derivative handed to the system.
-    k2: SVector<f64, N>,
-    tmp: SVector<f64, N>,
-}
-
-impl<const N: usize> Default for Rk4<N> {
-    fn default() -> Self {
-        Self {
-            k2: SVector::zeros(),
-            tmp: SVector::zeros(),
-        }
-    }
-}
+/// RK4 on nalgebra vectors: the width-1 face of [`rk4_step`].
+#[derive(Debug, Clone, Default)]
+pub struct Rk4<const N: usize>;
 
 impl<const N: usize> Rk4<N> {
     pub fn new() -> Self {
-        Self::default()
+        Rk4
     }
 
     /// One step of size `h` from `x`, given k1 = f(x, u0) already evaluated
@@ -50,11 +38,7 @@ impl<const N: usize> Rk4<N> {
     ) {
         let mut xs: [f64; N] = (*x).into();
         let k1s: [f64; N] = (*k1).into();
-        rk4_step(&mut xs, h, &k1s, |xt: &[f64; N], end, dx: &mut [f64; N]| {
-            self.tmp = SVector::from(*xt);
-            sys.rhs(&self.tmp, if end { u1 } else { um }, &mut self.k2);
-            *dx = self.k2.into();
-        });
+        rk4_step(&mut xs, h, &k1s, &SystemStage { sys, um, u1 });
         *x = SVector::from(xs);
     }
 
@@ -75,17 +59,23 @@ impl<const N: usize> Rk4<N> {
     }
 }
 
+/// The system at an RK4 stage: `eval(x, end, dx)` writes ẋ at stage state
+/// x with the inputs of t + h/2 (`end` = false) or t + h. A trait rather than
+/// a closure so the lane kernel's stages inline into its SIMD variants (a
+/// closure body would be compiled apart, without their instruction set).
+pub trait Stage<R: Real, const N: usize> {
+    fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]);
+}
+
 /// The RK4 combination, the integrator's one copy, for one scenario or a
-/// lane block (`R`): advances `x` by `h` given k1; `f(x, end, dx)` is the
-/// system at the stage state, with the inputs of t + h/2 (`end` = false) or
-/// t + h. Updates x + c·k are fused multiply-adds; the final sum is
-/// ((k1 + 2 k2) + 2 k3) + k4 in that order.
+/// lane block (`R`): advances `x` by `h` given k1. Updates x + c·k are fused
+/// multiply-adds; the final sum is ((k1 + 2 k2) + 2 k3) + k4 in that order.
 #[inline(always)]
-pub fn rk4_step<R: Real, const N: usize>(
+pub fn rk4_step<R: Real, const N: usize, S: Stage<R, N>>(
     x: &mut [R; N],
     h: f64,
     k1: &[R; N],
-    mut f: impl FnMut(&[R; N], bool, &mut [R; N]),
+    f: &S,
 ) {
     let half = R::splat(0.5 * h);
     let full = R::splat(h);
@@ -94,20 +84,38 @@ pub fn rk4_step<R: Real, const N: usize>(
     for i in 0..N {
         tmp[i] = half.mul_add(k1[i], x[i]);
     }
-    f(&tmp, false, &mut k2);
+    f.eval(&tmp, false, &mut k2);
     for i in 0..N {
         tmp[i] = half.mul_add(k2[i], x[i]);
     }
-    f(&tmp, false, &mut k3);
+    f.eval(&tmp, false, &mut k3);
     for i in 0..N {
         tmp[i] = full.mul_add(k3[i], x[i]);
     }
-    f(&tmp, true, &mut k4);
+    f.eval(&tmp, true, &mut k4);
     let h6 = R::splat(h / 6.0);
     let two = R::splat(2.0);
     for i in 0..N {
         let sum = ((k1[i] + two * k2[i]) + two * k3[i]) + k4[i];
         x[i] = h6.mul_add(sum, x[i]);
+    }
+}
+
+/// An [`OdeSystem`] with its two stage inputs, as a [`Stage`].
+struct SystemStage<'a, S: OdeSystem<N>, const N: usize> {
+    sys: &'a S,
+    um: &'a S::Input,
+    u1: &'a S::Input,
+}
+
+impl<S: OdeSystem<N>, const N: usize> Stage<f64, N> for SystemStage<'_, S, N> {
+    #[inline(always)]
+    fn eval(&self, x: &[f64; N], end: bool, dx: &mut [f64; N]) {
+        let xs = SVector::from(*x);
+        let mut d = SVector::zeros();
+        self.sys
+            .rhs(&xs, if end { self.u1 } else { self.um }, &mut d);
+        *dx = d.into();
     }
 }
 

@@ -8,12 +8,16 @@
 //! operations the width-1 instance computes, so a scenario's result is the
 //! same bits whichever lane, block or chunk it ran in.
 
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+
 use rand_chacha::ChaCha8Rng;
 
 use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
 use crate::damper::{DamperKind, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
-use crate::integrator::rk4_step;
+use crate::integrator::{rk4_step, Stage};
 use crate::metrics::{Accumulator, Point, Status, N_METRICS};
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
@@ -68,15 +72,75 @@ impl BaseTable {
         }
         Some(BaseTable { z, v, stride })
     }
+
+    fn bytes(&self) -> usize {
+        16 * self.z.len()
+    }
+}
+
+/// Runs' base-motion tables kept per thread, most recently used first, up
+/// to [`TABLE_CACHE_BYTES`]: the cases of a study see the same realisation at
+/// one replicate (common random numbers), so one band-limited-noise table
+/// serves every case's chunk of that replicate, not only the blocks of one.
+const TABLE_CACHE_BYTES: usize = 192 << 20;
+
+type CachedTable = ((u64, usize, usize), Disturbance, Rc<BaseTable>);
+
+thread_local! {
+    static TABLES: RefCell<VecDeque<CachedTable>> = const { RefCell::new(VecDeque::new()) };
+}
+
+/// The whole-run table of `s`'s base motion (built, or from the cache);
+/// None when the run is too long to tabulate.
+pub fn table_for(s: &Scenario) -> Option<Rc<BaseTable>> {
+    let key = (s.dt.to_bits(), s.n_steps, s.substeps);
+    TABLES.with(|cache| {
+        let mut cache = cache.borrow_mut();
+        if let Some(i) = cache
+            .iter()
+            .position(|(k, d, _)| *k == key && *d == s.disturbance)
+        {
+            let hit = cache.remove(i).expect("found");
+            let table = hit.2.clone();
+            cache.push_front(hit);
+            return Some(table);
+        }
+        let table = Rc::new(BaseTable::new(s)?);
+        cache.push_front((key, s.disturbance.clone(), table.clone()));
+        let mut bytes = 0;
+        let keep = cache
+            .iter()
+            .take_while(|(_, _, t)| {
+                bytes += t.bytes();
+                bytes <= TABLE_CACHE_BYTES
+            })
+            .count()
+            .max(1);
+        cache.truncate(keep);
+        Some(table)
+    })
+}
+
+/// Whether every scenario is a harmonic of one frequency (the unit-phasor
+/// path: one table for any amplitudes and phases).
+pub fn one_frequency(block: &[&Scenario]) -> bool {
+    let f0 = block[0].disturbance.harmonic_parts().map(|p| p.0);
+    f0.is_some()
+        && block
+            .iter()
+            .all(|s| s.disturbance.harmonic_parts().map(|p| p.0) == f0)
 }
 
 /// Where a block's base motion comes from, refilled every BLOCK steps.
 enum Base<'a, R: Real> {
-    /// One realisation for every lane: a whole-run table, or filled here.
+    /// Whole-run tables: one for every lane, or one per lane.
+    Tables {
+        tables: &'a [&'a BaseTable],
+        at: usize,
+    },
+    /// One realisation for every lane, filled here block by block.
     Shared {
         dist: &'a Disturbance,
-        table: Option<&'a BaseTable>,
-        at: usize,
         z: Vec<f64>,
         v: Vec<f64>,
     },
@@ -90,7 +154,7 @@ enum Base<'a, R: Real> {
         z: Vec<f64>,
         v: Vec<f64>,
     },
-    /// Every lane its own realisation.
+    /// Every lane its own realisation, filled here block by block.
     PerLane {
         dists: Vec<&'a Disturbance>,
         z: Vec<R>,
@@ -101,15 +165,20 @@ enum Base<'a, R: Real> {
 }
 
 impl<'a, R: Real> Base<'a, R> {
-    fn new(lane: impl Fn(usize) -> &'a Scenario, table: Option<&'a BaseTable>, len: usize) -> Self {
+    fn new(
+        lane: impl Fn(usize) -> &'a Scenario,
+        tables: Option<&'a [&'a BaseTable]>,
+        len: usize,
+    ) -> Self {
+        if let Some(tables) = tables {
+            return Base::Tables { tables, at: 0 };
+        }
         let d0 = &lane(0).disturbance;
         if (0..R::WIDTH).all(|l| lane(l).disturbance == *d0) {
             return Base::Shared {
                 dist: d0,
-                table,
-                at: 0,
-                z: vec![0.0; if table.is_some() { 0 } else { len }],
-                v: vec![0.0; if table.is_some() { 0 } else { len }],
+                z: vec![0.0; len],
+                v: vec![0.0; len],
             };
         }
         if let Some((freq, _)) = d0.harmonic_parts() {
@@ -140,16 +209,8 @@ impl<'a, R: Real> Base<'a, R> {
     /// The samples of the BLOCK steps from step k: m half-step samples from t0.
     fn refill(&mut self, k: usize, t0: f64, step: f64, m: usize) {
         match self {
-            Base::Shared {
-                dist,
-                table,
-                at,
-                z,
-                v,
-            } => match table {
-                Some(t) => *at = (k / BLOCK) * t.stride,
-                None => dist.fill(t0, step, &mut z[..m], &mut v[..m]),
-            },
+            Base::Tables { tables, at } => *at = (k / BLOCK) * tables[0].stride,
+            Base::Shared { dist, z, v } => dist.fill(t0, step, &mut z[..m], &mut v[..m]),
             Base::Phased { freq, z, v, .. } => fill_unit(*freq, t0, step, &mut z[..m], &mut v[..m]),
             Base::PerLane {
                 dists,
@@ -173,9 +234,19 @@ impl<'a, R: Real> Base<'a, R> {
     #[inline(always)]
     fn at(&self, j: usize) -> (R, R) {
         match self {
-            Base::Shared {
-                table: Some(t), at, ..
-            } => (R::splat(t.z[at + j]), R::splat(t.v[at + j])),
+            Base::Tables { tables, at } => {
+                if tables.len() == 1 {
+                    let t = tables[0];
+                    (R::splat(t.z[at + j]), R::splat(t.v[at + j]))
+                } else {
+                    let last = tables.len() - 1;
+                    let t = |l: usize| tables[l.min(last)];
+                    (
+                        R::from_fn(|l| t(l).z[at + j]),
+                        R::from_fn(|l| t(l).v[at + j]),
+                    )
+                }
+            }
             Base::Shared { z, v, .. } => (R::splat(z[j]), R::splat(v[j])),
             Base::Phased { a, b, d, z, v, .. } => {
                 let (u, w) = (R::splat(z[j]), R::splat(v[j]));
@@ -186,15 +257,32 @@ impl<'a, R: Real> Base<'a, R> {
     }
 }
 
+/// The mount at an RK4 stage: base motion at t + h/2 and t + h, the held
+/// command.
+struct MountStage<'a, R: Real> {
+    mount: &'a MountConsts<R>,
+    mid: (R, R),
+    end: (R, R),
+    cmd: R,
+}
+
+impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
+    #[inline(always)]
+    fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
+        let (z0, v0) = if end { self.end } else { self.mid };
+        self.mount.eval(x, z0, v0, self.cmd, dx);
+    }
+}
+
 /// Runs `block` (1..=R::WIDTH scenarios of one schedule, damper model and
 /// delay, `N` live state components; missing lanes repeat the last
-/// scenario, their results dropped); `table`: the block's shared base motion
-/// when every lane sees the same one; `trace`: record lane 0 every so many
-/// steps.
+/// scenario, their results dropped); `tables`: whole-run base-motion
+/// tables, one for every lane or one per scenario of `block` (None: filled
+/// block by block); `trace`: record lane 0 every so many steps.
 #[inline(always)]
 pub fn run<R: Real, const N: usize>(
     block: &[&Scenario],
-    table: Option<&BaseTable>,
+    tables: Option<&[&BaseTable]>,
     mut trace: Option<(&mut Trace, usize)>,
 ) -> Vec<SimResult> {
     let used = block.len();
@@ -218,7 +306,7 @@ pub fn run<R: Real, const N: usize>(
     let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
     let noisy = sensors.iter().any(|s| s.0 > 0.0);
-    let mut base = Base::<R>::new(lane, table, per_step * BLOCK + 1);
+    let mut base = Base::<R>::new(lane, tables, per_step * BLOCK + 1);
 
     let zero = R::splat(0.0);
     let mut x: [R; N] = std::array::from_fn(|i| R::from_fn(|l| lane(l).x0[i]));
@@ -335,10 +423,13 @@ pub fn run<R: Real, const N: usize>(
             let (zm, vm) = base.at(jj + 1);
             let (ze, ve) = base.at(jj + 2);
             let k1s = k1;
-            rk4_step(&mut x, h, &k1s, |xt, end, dx| {
-                let (zb, vb) = if end { (ze, ve) } else { (zm, vm) };
-                mount.eval(xt, zb, vb, cmd, dx);
-            });
+            let stage = MountStage {
+                mount: &mount,
+                mid: (zm, vm),
+                end: (ze, ve),
+                cmd,
+            };
+            rk4_step(&mut x, h, &k1s, &stage);
         }
         let limit = R::splat(DIVERGENCE_LIMIT);
         let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);

@@ -91,7 +91,8 @@ pub fn isa_in_use() -> &'static str {
     }
 }
 
-fn chosen_isa() -> u8 {
+/// The best variant the CPU has within this thread's cap.
+pub(crate) fn chosen_isa() -> u8 {
     let cap = ISA_CAP.with(|c| c.get());
     #[cfg(target_arch = "x86_64")]
     {
@@ -107,28 +108,63 @@ fn chosen_isa() -> u8 {
     ISA_PORTABLE
 }
 
-/// Runs up to LANES scenarios of one block (see [`same_block`]); `table`:
-/// their shared base motion when they all see one disturbance.
-pub fn run_block(scenarios: &[&Scenario], table: Option<&BaseTable>) -> Vec<SimResult> {
-    assert!(!scenarios.is_empty() && scenarios.len() <= LANES);
+/// Scenarios per lane block in this thread's variant: the width of one
+/// [`Lanes`] value (`MRSWEEP_LANES` = 4, 8 or 16 overrides it, for
+/// benchmarks; every width gives the same bits).
+pub fn block_lanes() -> usize {
+    let isa = chosen_isa();
+    let default = match isa {
+        ISA_AVX512 => 16,
+        ISA_AVX2 => 8,
+        _ => 8,
+    };
+    match env_lanes() {
+        Some(w) if allowed_widths(isa).contains(&w) => w,
+        _ => default,
+    }
+}
+
+fn allowed_widths(isa: u8) -> &'static [usize] {
+    match isa {
+        ISA_AVX512 => &[8, 16],
+        ISA_AVX2 => &[4, 8],
+        _ => &[8],
+    }
+}
+
+fn env_lanes() -> Option<usize> {
+    static W: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
+    *W.get_or_init(|| std::env::var("MRSWEEP_LANES").ok()?.parse().ok())
+}
+
+/// Runs up to [`block_lanes`] scenarios of one block (see [`same_block`]);
+/// `tables`: their whole-run base motion, one table for all or one per
+/// scenario.
+pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<SimResult> {
+    let lanes = block_lanes();
+    assert!(!scenarios.is_empty() && scenarios.len() <= lanes);
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
     macro_rules! widths {
-        ($f:ident) => {
+        ($f:ident, $w:expr) => {
             match width {
-                4 => $f::<4>(scenarios, table),
-                5 => $f::<5>(scenarios, table),
-                _ => $f::<{ crate::model::STATE_LEN }>(scenarios, table),
+                4 => $f::<$w, 4>(scenarios, tables),
+                5 => $f::<$w, 5>(scenarios, tables),
+                _ => $f::<$w, { crate::model::STATE_LEN }>(scenarios, tables),
             }
         };
     }
-    match chosen_isa() {
+    match (chosen_isa(), lanes) {
         // SAFETY: chosen_isa checked the CPU supports AVX-512F and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX512 => unsafe { widths!(run_avx512) },
+        (ISA_AVX512, 8) => unsafe { widths!(run_avx512, 8) },
+        #[cfg(target_arch = "x86_64")]
+        (ISA_AVX512, _) => unsafe { widths!(run_avx512, 16) },
         // SAFETY: chosen_isa checked the CPU supports AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX2 => unsafe { widths!(run_avx2) },
-        _ => widths!(run_portable),
+        (ISA_AVX2, 4) => unsafe { widths!(run_avx2, 4) },
+        #[cfg(target_arch = "x86_64")]
+        (ISA_AVX2, _) => unsafe { widths!(run_avx2, 8) },
+        _ => widths!(run_portable, 8),
     }
 }
 
@@ -138,22 +174,25 @@ pub fn run_block(scenarios: &[&Scenario], table: Option<&BaseTable>) -> Vec<SimR
 // portable build) — so every variant gives the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const N: usize>(
+unsafe fn run_avx512<const W: usize, const N: usize>(
     block: &[&Scenario],
-    table: Option<&BaseTable>,
+    tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes, N>(block, table, None)
+    kernel::run::<Lanes<W>, N>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const N: usize>(
+unsafe fn run_avx2<const W: usize, const N: usize>(
     block: &[&Scenario],
-    table: Option<&BaseTable>,
+    tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes, N>(block, table, None)
+    kernel::run::<Lanes<W>, N>(block, tables, None)
 }
 
-fn run_portable<const N: usize>(block: &[&Scenario], table: Option<&BaseTable>) -> Vec<SimResult> {
-    kernel::run::<Lanes, N>(block, table, None)
+fn run_portable<const W: usize, const N: usize>(
+    block: &[&Scenario],
+    tables: Option<&[&BaseTable]>,
+) -> Vec<SimResult> {
+    kernel::run::<Lanes<W>, N>(block, tables, None)
 }

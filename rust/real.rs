@@ -13,9 +13,9 @@
 
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 
-use crate::select::{blend, clamp_to};
+use crate::select::clamp_to;
 
-/// Scenarios per lane block.
+/// The most scenarios a lane block holds (the widest [`Lanes`] in use).
 pub const LANES: usize = 16;
 
 /// The arithmetic the physics needs, for one value or a block of lanes.
@@ -171,20 +171,26 @@ impl Real for f64 {
 /// AVX-512 accesses across lines: seen as ±25 % from process to process).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(64))]
-pub struct Lanes(pub [f64; LANES]);
+pub struct Lanes<const W: usize>(pub [f64; W]);
 
-/// One condition per lane.
+/// One condition per lane, as a full-width bit mask (all ones: true), so
+/// masks combine and blend as plain vector bit operations.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(C, align(16))]
-pub struct LaneMask(pub [bool; LANES]);
+#[repr(C, align(64))]
+pub struct LaneMask<const W: usize>(pub [u64; W]);
 
-impl Default for Lanes {
+#[inline(always)]
+fn bits(b: bool) -> u64 {
+    (b as u64).wrapping_neg()
+}
+
+impl<const W: usize> Default for Lanes<W> {
     fn default() -> Self {
-        Lanes([0.0; LANES])
+        Lanes([0.0; W])
     }
 }
 
-impl std::ops::Index<usize> for Lanes {
+impl<const W: usize> std::ops::Index<usize> for Lanes<W> {
     type Output = f64;
     #[inline(always)]
     fn index(&self, l: usize) -> &f64 {
@@ -192,7 +198,7 @@ impl std::ops::Index<usize> for Lanes {
     }
 }
 
-impl std::ops::IndexMut<usize> for Lanes {
+impl<const W: usize> std::ops::IndexMut<usize> for Lanes<W> {
     #[inline(always)]
     fn index_mut(&mut self, l: usize) -> &mut f64 {
         &mut self.0[l]
@@ -201,12 +207,12 @@ impl std::ops::IndexMut<usize> for Lanes {
 
 macro_rules! lanewise_binary {
     ($tr:ident, $f:ident, $op:tt) => {
-        impl $tr for Lanes {
-            type Output = Lanes;
+        impl<const W: usize> $tr for Lanes<W> {
+            type Output = Lanes<W>;
             #[inline(always)]
-            fn $f(self, o: Lanes) -> Lanes {
+            fn $f(self, o: Lanes<W>) -> Lanes<W> {
                 let mut r = self;
-                for l in 0..LANES {
+                for l in 0..W {
                     r.0[l] = self.0[l] $op o.0[l];
                 }
                 r
@@ -219,12 +225,12 @@ lanewise_binary!(Sub, sub, -);
 lanewise_binary!(Mul, mul, *);
 lanewise_binary!(Div, div, /);
 
-impl Neg for Lanes {
-    type Output = Lanes;
+impl<const W: usize> Neg for Lanes<W> {
+    type Output = Lanes<W>;
     #[inline(always)]
-    fn neg(self) -> Lanes {
+    fn neg(self) -> Lanes<W> {
         let mut r = self;
-        for l in 0..LANES {
+        for l in 0..W {
             r.0[l] = -self.0[l];
         }
         r
@@ -233,12 +239,12 @@ impl Neg for Lanes {
 
 macro_rules! maskwise_binary {
     ($tr:ident, $f:ident, $op:tt) => {
-        impl $tr for LaneMask {
-            type Output = LaneMask;
+        impl<const W: usize> $tr for LaneMask<W> {
+            type Output = LaneMask<W>;
             #[inline(always)]
-            fn $f(self, o: LaneMask) -> LaneMask {
+            fn $f(self, o: LaneMask<W>) -> LaneMask<W> {
                 let mut r = self;
-                for l in 0..LANES {
+                for l in 0..W {
                     r.0[l] = self.0[l] $op o.0[l];
                 }
                 r
@@ -249,12 +255,12 @@ macro_rules! maskwise_binary {
 maskwise_binary!(BitAnd, bitand, &);
 maskwise_binary!(BitOr, bitor, |);
 
-impl Not for LaneMask {
-    type Output = LaneMask;
+impl<const W: usize> Not for LaneMask<W> {
+    type Output = LaneMask<W>;
     #[inline(always)]
-    fn not(self) -> LaneMask {
+    fn not(self) -> LaneMask<W> {
         let mut r = self;
-        for l in 0..LANES {
+        for l in 0..W {
             r.0[l] = !self.0[l];
         }
         r
@@ -264,7 +270,7 @@ impl Not for LaneMask {
 macro_rules! lanewise_map {
     ($self:ident, $l:ident, $e:expr) => {{
         let mut r = $self;
-        for $l in 0..LANES {
+        for $l in 0..W {
             r.0[$l] = $e;
         }
         r
@@ -273,25 +279,29 @@ macro_rules! lanewise_map {
 
 macro_rules! lanewise_cmp {
     ($a:ident, $b:ident, $op:tt) => {{
-        let mut m = LaneMask([false; LANES]);
-        for l in 0..LANES {
-            m.0[l] = $a.0[l] $op $b.0[l];
+        let mut m = LaneMask([0; W]);
+        for l in 0..W {
+            m.0[l] = bits($a.0[l] $op $b.0[l]);
         }
         m
     }};
 }
 
-impl Real for Lanes {
-    type Mask = LaneMask;
-    const WIDTH: usize = LANES;
+impl<const W: usize> Real for Lanes<W> {
+    type Mask = LaneMask<W>;
+    const WIDTH: usize = W;
 
     #[inline(always)]
     fn splat(v: f64) -> Self {
-        Lanes([v; LANES])
+        Lanes([v; W])
     }
     #[inline(always)]
-    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
-        Lanes(std::array::from_fn(f))
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        let mut r = Lanes([0.0; W]);
+        for l in 0..W {
+            r.0[l] = f(l);
+        }
+        r
     }
     #[inline(always)]
     fn lane(&self, l: usize) -> f64 {
@@ -330,54 +340,62 @@ impl Real for Lanes {
         lanewise_map!(self, l, self.0[l].powf(e.0[l]))
     }
     #[inline(always)]
-    fn gt(self, o: Self) -> LaneMask {
+    fn gt(self, o: Self) -> LaneMask<W> {
         lanewise_cmp!(self, o, >)
     }
     #[inline(always)]
-    fn lt(self, o: Self) -> LaneMask {
+    fn lt(self, o: Self) -> LaneMask<W> {
         lanewise_cmp!(self, o, <)
     }
     #[inline(always)]
-    fn ge(self, o: Self) -> LaneMask {
+    fn ge(self, o: Self) -> LaneMask<W> {
         lanewise_cmp!(self, o, >=)
     }
     #[inline(always)]
-    fn le(self, o: Self) -> LaneMask {
+    fn le(self, o: Self) -> LaneMask<W> {
         lanewise_cmp!(self, o, <=)
     }
     #[inline(always)]
-    fn eq(self, o: Self) -> LaneMask {
+    fn eq(self, o: Self) -> LaneMask<W> {
         lanewise_cmp!(self, o, ==)
     }
     #[inline(always)]
-    fn is_finite(self) -> LaneMask {
-        let mut m = LaneMask([false; LANES]);
-        for l in 0..LANES {
-            m.0[l] = self.0[l].is_finite();
+    fn is_finite(self) -> LaneMask<W> {
+        let mut m = LaneMask([0; W]);
+        for l in 0..W {
+            m.0[l] = bits(self.0[l].is_finite());
         }
         m
     }
     #[inline(always)]
-    fn select(m: LaneMask, a: Self, b: Self) -> Self {
-        // A blend that always writes: a select that may keep the old value
-        // compiles to a masked store (vmaskmovpd, slow).
-        lanewise_map!(a, l, blend(m.0[l], a.0[l], b.0[l]))
+    fn select(m: LaneMask<W>, a: Self, b: Self) -> Self {
+        // A bit blend that always writes: a select that may keep the old
+        // value compiles to a masked store (vmaskmovpd, slow).
+        lanewise_map!(
+            a,
+            l,
+            f64::from_bits((a.0[l].to_bits() & m.0[l]) | (b.0[l].to_bits() & !m.0[l]))
+        )
     }
     #[inline(always)]
-    fn mask(b: bool) -> LaneMask {
-        LaneMask([b; LANES])
+    fn mask(b: bool) -> LaneMask<W> {
+        LaneMask([bits(b); W])
     }
     #[inline(always)]
-    fn mask_from_fn(f: impl FnMut(usize) -> bool) -> LaneMask {
-        LaneMask(std::array::from_fn(f))
+    fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> LaneMask<W> {
+        let mut m = LaneMask([0; W]);
+        for l in 0..W {
+            m.0[l] = bits(f(l));
+        }
+        m
     }
     #[inline(always)]
-    fn mask_lane(m: LaneMask, l: usize) -> bool {
-        m.0[l]
+    fn mask_lane(m: LaneMask<W>, l: usize) -> bool {
+        m.0[l] != 0
     }
     #[inline(always)]
-    fn all(m: LaneMask) -> bool {
-        m.0.iter().all(|&b| b)
+    fn all(m: LaneMask<W>) -> bool {
+        m.0.iter().all(|&b| b != 0)
     }
 }
 
@@ -405,10 +423,10 @@ mod tests {
             9.0,
             -9.0,
         ];
-        let a = Lanes(xs);
+        let a = Lanes::<LANES>(xs);
         let b = Lanes(std::array::from_fn(|l| xs[(l * 7 + 3) % LANES]));
         let c = Lanes(std::array::from_fn(|l| xs[(l * 5 + 1) % LANES]));
-        let same = |v: Lanes, f: &dyn Fn(usize) -> f64| {
+        let same = |v: Lanes<LANES>, f: &dyn Fn(usize) -> f64| {
             for l in 0..LANES {
                 assert_eq!(v[l].to_bits(), f(l).to_bits(), "lane {l}");
             }
@@ -424,14 +442,14 @@ mod tests {
         same(a.clamp_to(b, c), &|l| clamp_to(xs[l], b[l], c[l]));
         same(a.tanh(), &|l| xs[l].tanh());
         same(a.abs(), &|l| xs[l].abs());
-        same(Lanes::select(a.gt(b), a, c), &|l| {
+        same(Lanes::<LANES>::select(a.gt(b), a, c), &|l| {
             if xs[l] > b[l] {
                 xs[l]
             } else {
                 c[l]
             }
         });
-        same(Lanes::select(!a.le(b), a, c), &|l| {
+        same(Lanes::<LANES>::select(!a.le(b), a, c), &|l| {
             if !(xs[l] <= b[l]) {
                 xs[l]
             } else {
