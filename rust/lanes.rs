@@ -1,8 +1,8 @@
 //! Lane blocks: which scenarios may run side by side, and the instruction
 //! set a block runs in. The physics is rust/kernel.rs's, instantiated for
-//! [`Lanes`] (LANES scenarios in structure-of-arrays registers) and compiled
-//! three times — AVX-512F, AVX2 + FMA, portable — so every phase of the RK4
-//! step is SIMD; contact, clamps, law choices and the Bouc–Wen guard are
+//! three lane types — 16 lanes in AVX-512F registers, 8 in AVX2 + FMA
+//! registers (rust/simd.rs), 8 in a portable array ([`Lanes`]) — so every
+//! phase of the RK4 step is SIMD; contact, clamps, law choices and the Bouc–Wen guard are
 //! selects, not branches. Every lane performs exactly the width-1 path's
 //! floating-point operations in the same order (fused multiply-adds exactly
 //! where it has them), so a scenario's result is bit-identical whichever
@@ -29,6 +29,8 @@ use crate::kernel::{self, live_states, BaseTable};
 use crate::real::Lanes;
 pub use crate::real::LANES;
 use crate::scenario::{Scenario, SimResult};
+#[cfg(target_arch = "x86_64")]
+use crate::simd::{F64x16, F64x8};
 
 /// What a lane block must share, as a sort key: the time grid, metric
 /// window, sample schedule, delay, sub-steps and damper model; then the live
@@ -108,33 +110,14 @@ pub(crate) fn chosen_isa() -> u8 {
     ISA_PORTABLE
 }
 
-/// Scenarios per lane block in this thread's variant: the width of one
-/// [`Lanes`] value (`MRSWEEP_LANES` = 4, 8 or 16 overrides it, for
-/// benchmarks; every width gives the same bits).
+/// Scenarios per lane block in this thread's variant: 16 (two AVX-512
+/// registers), 8 (two AVX2 registers, as the C reference) or 8 (portable).
+/// Every width gives the same bits.
 pub fn block_lanes() -> usize {
-    let isa = chosen_isa();
-    let default = match isa {
+    match chosen_isa() {
         ISA_AVX512 => 16,
-        ISA_AVX2 => 8,
         _ => 8,
-    };
-    match env_lanes() {
-        Some(w) if allowed_widths(isa).contains(&w) => w,
-        _ => default,
     }
-}
-
-fn allowed_widths(isa: u8) -> &'static [usize] {
-    match isa {
-        ISA_AVX512 => &[8, 16],
-        ISA_AVX2 => &[4, 8],
-        _ => &[8],
-    }
-}
-
-fn env_lanes() -> Option<usize> {
-    static W: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
-    *W.get_or_init(|| std::env::var("MRSWEEP_LANES").ok()?.parse().ok())
 }
 
 /// Runs up to [`block_lanes`] scenarios of one block (see [`same_block`]);
@@ -145,26 +128,22 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     assert!(!scenarios.is_empty() && scenarios.len() <= lanes);
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
     macro_rules! widths {
-        ($f:ident, $w:expr) => {
+        ($f:ident) => {
             match width {
-                4 => $f::<$w, 4>(scenarios, tables),
-                5 => $f::<$w, 5>(scenarios, tables),
-                _ => $f::<$w, { crate::model::STATE_LEN }>(scenarios, tables),
+                4 => $f::<4>(scenarios, tables),
+                5 => $f::<5>(scenarios, tables),
+                _ => $f::<{ crate::model::STATE_LEN }>(scenarios, tables),
             }
         };
     }
-    match (chosen_isa(), lanes) {
+    match chosen_isa() {
         // SAFETY: chosen_isa checked the CPU supports AVX-512F and FMA.
         #[cfg(target_arch = "x86_64")]
-        (ISA_AVX512, 8) => unsafe { widths!(run_avx512, 8) },
-        #[cfg(target_arch = "x86_64")]
-        (ISA_AVX512, _) => unsafe { widths!(run_avx512, 16) },
+        ISA_AVX512 => unsafe { widths!(run_avx512) },
         // SAFETY: chosen_isa checked the CPU supports AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        (ISA_AVX2, 4) => unsafe { widths!(run_avx2, 4) },
-        #[cfg(target_arch = "x86_64")]
-        (ISA_AVX2, _) => unsafe { widths!(run_avx2, 8) },
-        _ => widths!(run_portable, 8),
+        ISA_AVX2 => unsafe { widths!(run_avx2) },
+        _ => widths!(run_portable),
     }
 }
 
@@ -174,25 +153,25 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
 // portable build) — so every variant gives the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const W: usize, const N: usize>(
+unsafe fn run_avx512<const N: usize>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<W>, N>(block, tables, None)
+    kernel::run::<F64x16, N>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const W: usize, const N: usize>(
+unsafe fn run_avx2<const N: usize>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<W>, N>(block, tables, None)
+    kernel::run::<F64x8, N>(block, tables, None)
 }
 
-fn run_portable<const W: usize, const N: usize>(
+fn run_portable<const N: usize>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<W>, N>(block, tables, None)
+    kernel::run::<Lanes<8>, N>(block, tables, None)
 }

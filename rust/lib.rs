@@ -18,6 +18,7 @@ pub mod real;
 pub mod rng;
 pub mod scenario;
 pub mod select;
+pub mod simd;
 
 #[cfg(feature = "python")]
 mod python;

@@ -1,0 +1,514 @@
+//! [`Real`] for the AVX variants of the lane kernel: 16 lanes in two
+//! AVX-512 registers, 8 lanes in two AVX2 registers. Register types (not
+//! arrays) keep every intermediate of a stage in registers; an array-backed
+//! lane type leaves them on the stack, one store and load per operation.
+//!
+//! Every operation is the IEEE operation of `f64` lane by lane — comparisons
+//! are ordered and quiet like Rust's, `max` follows `f64::max` on NaN, `mul_add`
+//! is one fused operation like `f64::mul_add` — so these give the bits of the
+//! scalar instance. tanh and powf go through libm lane by lane.
+//!
+//! These types may only be used inside functions compiled with the matching
+//! target features, on a CPU that has them (rust/lanes.rs checks the CPU and
+//! instantiates the kernel with them only inside such functions).
+
+#![cfg(target_arch = "x86_64")]
+
+use std::arch::x86_64::*;
+use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
+
+use crate::real::Real;
+
+macro_rules! via_array {
+    ($t:ident, $w:expr) => {
+        impl $t {
+            #[inline(always)]
+            fn to_array(self) -> [f64; $w] {
+                // SAFETY: same size, every bit pattern is an f64.
+                unsafe { std::mem::transmute::<$t, [f64; $w]>(self) }
+            }
+            #[inline(always)]
+            fn from_array(a: [f64; $w]) -> Self {
+                // SAFETY: same size, every bit pattern is valid.
+                unsafe { std::mem::transmute::<[f64; $w], $t>(a) }
+            }
+            #[inline(always)]
+            fn map(self, f: impl Fn(f64) -> f64) -> Self {
+                let mut a = self.to_array();
+                for v in a.iter_mut() {
+                    *v = f(*v);
+                }
+                Self::from_array(a)
+            }
+        }
+    };
+}
+
+// ------------------------------------------------------------- AVX-512F x 2
+
+/// 16 lanes in two AVX-512 registers.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+pub struct F64x16([__m512d; 2]);
+
+/// One mask bit per lane.
+#[derive(Clone, Copy, Debug)]
+pub struct M16([__mmask8; 2]);
+
+via_array!(F64x16, 16);
+
+impl Default for F64x16 {
+    fn default() -> Self {
+        F64x16::from_array([0.0; 16])
+    }
+}
+
+macro_rules! z2 {
+    ($a:expr, $b:expr, $f:ident) => {
+        // SAFETY: only used inside AVX-512F code on a CPU that has it.
+        unsafe { F64x16([$f($a.0[0], $b.0[0]), $f($a.0[1], $b.0[1])]) }
+    };
+}
+
+impl Add for F64x16 {
+    type Output = Self;
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        z2!(self, o, _mm512_add_pd)
+    }
+}
+impl Sub for F64x16 {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        z2!(self, o, _mm512_sub_pd)
+    }
+}
+impl Mul for F64x16 {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        z2!(self, o, _mm512_mul_pd)
+    }
+}
+impl Div for F64x16 {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        z2!(self, o, _mm512_div_pd)
+    }
+}
+impl Neg for F64x16 {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        // SAFETY: AVX-512F code only. Flip the sign bit (0 − x would turn −0 into +0).
+        unsafe {
+            let s = _mm512_set1_epi64(i64::MIN);
+            let f = |a: __m512d| _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(a), s));
+            F64x16([f(self.0[0]), f(self.0[1])])
+        }
+    }
+}
+impl BitAnd for M16 {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(self, o: Self) -> Self {
+        M16([self.0[0] & o.0[0], self.0[1] & o.0[1]])
+    }
+}
+impl BitOr for M16 {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(self, o: Self) -> Self {
+        M16([self.0[0] | o.0[0], self.0[1] | o.0[1]])
+    }
+}
+impl Not for M16 {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        M16([!self.0[0], !self.0[1]])
+    }
+}
+
+macro_rules! zcmp {
+    ($a:expr, $b:expr, $p:ident) => {
+        // SAFETY: AVX-512F code only.
+        unsafe {
+            M16([
+                _mm512_cmp_pd_mask::<$p>($a.0[0], $b.0[0]),
+                _mm512_cmp_pd_mask::<$p>($a.0[1], $b.0[1]),
+            ])
+        }
+    };
+}
+
+impl Real for F64x16 {
+    type Mask = M16;
+    const WIDTH: usize = 16;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        // SAFETY: AVX-512F code only.
+        unsafe { F64x16([_mm512_set1_pd(v), _mm512_set1_pd(v)]) }
+    }
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        Self::from_array(std::array::from_fn(|l| f(l)))
+    }
+    #[inline(always)]
+    fn lane(&self, l: usize) -> f64 {
+        self.to_array()[l]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, l: usize, v: f64) {
+        let mut a = self.to_array();
+        a[l] = v;
+        *self = Self::from_array(a);
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        // SAFETY: AVX-512F code only (FMA is part of AVX-512F).
+        unsafe {
+            F64x16([
+                _mm512_fmadd_pd(self.0[0], a.0[0], b.0[0]),
+                _mm512_fmadd_pd(self.0[1], a.0[1], b.0[1]),
+            ])
+        }
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        // SAFETY: AVX-512F code only.
+        unsafe { F64x16([_mm512_abs_pd(self.0[0]), _mm512_abs_pd(self.0[1])]) }
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        // maxpd(a, b) gives b when either is NaN; f64::max gives a when b is.
+        let m = z2!(self, o, _mm512_max_pd);
+        Self::select(o.eq(o), m, self)
+    }
+    #[inline(always)]
+    fn clamp(self, lo: f64, hi: f64) -> Self {
+        let (lo, hi) = (Self::splat(lo), Self::splat(hi));
+        let x = Self::select(self.lt(lo), lo, self);
+        Self::select(x.gt(hi), hi, x)
+    }
+    #[inline(always)]
+    fn clamp_to(self, lo: Self, hi: Self) -> Self {
+        let above = Self::select(self.ge(lo), self, lo);
+        Self::select(above.le(hi), above, hi)
+    }
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        self.map(f64::tanh)
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        let (mut a, e) = (self.to_array(), e.to_array());
+        for (x, e) in a.iter_mut().zip(e) {
+            *x = x.powf(e);
+        }
+        Self::from_array(a)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> M16 {
+        zcmp!(self, o, _CMP_GT_OQ)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> M16 {
+        zcmp!(self, o, _CMP_LT_OQ)
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> M16 {
+        zcmp!(self, o, _CMP_GE_OQ)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> M16 {
+        zcmp!(self, o, _CMP_LE_OQ)
+    }
+    #[inline(always)]
+    fn eq(self, o: Self) -> M16 {
+        zcmp!(self, o, _CMP_EQ_OQ)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> M16 {
+        self.abs().lt(Self::splat(f64::INFINITY))
+    }
+    #[inline(always)]
+    fn select(m: M16, a: Self, b: Self) -> Self {
+        // SAFETY: AVX-512F code only. blend(k, x, y) takes y where k is set.
+        unsafe {
+            F64x16([
+                _mm512_mask_blend_pd(m.0[0], b.0[0], a.0[0]),
+                _mm512_mask_blend_pd(m.0[1], b.0[1], a.0[1]),
+            ])
+        }
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> M16 {
+        let v = if b { 0xff } else { 0 };
+        M16([v, v])
+    }
+    #[inline(always)]
+    fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> M16 {
+        let mut m = [0u8; 2];
+        for l in 0..16 {
+            m[l / 8] |= (f(l) as u8) << (l % 8);
+        }
+        M16(m)
+    }
+    #[inline(always)]
+    fn mask_lane(m: M16, l: usize) -> bool {
+        (m.0[l / 8] >> (l % 8)) & 1 == 1
+    }
+    #[inline(always)]
+    fn all(m: M16) -> bool {
+        m.0[0] == 0xff && m.0[1] == 0xff
+    }
+}
+
+// ----------------------------------------------------------------- AVX2 x 2
+
+/// 8 lanes in two AVX2 registers.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+pub struct F64x8([__m256d; 2]);
+
+/// A full-width bit mask per lane.
+#[derive(Clone, Copy, Debug)]
+pub struct M8([__m256d; 2]);
+
+via_array!(F64x8, 8);
+
+impl Default for F64x8 {
+    fn default() -> Self {
+        F64x8::from_array([0.0; 8])
+    }
+}
+
+macro_rules! y2 {
+    ($a:expr, $b:expr, $f:ident) => {
+        // SAFETY: only used inside AVX2 + FMA code on a CPU that has them.
+        unsafe { F64x8([$f($a.0[0], $b.0[0]), $f($a.0[1], $b.0[1])]) }
+    };
+}
+
+impl Add for F64x8 {
+    type Output = Self;
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        y2!(self, o, _mm256_add_pd)
+    }
+}
+impl Sub for F64x8 {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        y2!(self, o, _mm256_sub_pd)
+    }
+}
+impl Mul for F64x8 {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        y2!(self, o, _mm256_mul_pd)
+    }
+}
+impl Div for F64x8 {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        y2!(self, o, _mm256_div_pd)
+    }
+}
+impl Neg for F64x8 {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        // SAFETY: AVX2 code only. Flip the sign bit.
+        unsafe {
+            let s = _mm256_set1_pd(-0.0);
+            F64x8([_mm256_xor_pd(self.0[0], s), _mm256_xor_pd(self.0[1], s)])
+        }
+    }
+}
+impl BitAnd for M8 {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(self, o: Self) -> Self {
+        // SAFETY: AVX2 code only.
+        unsafe {
+            M8([
+                _mm256_and_pd(self.0[0], o.0[0]),
+                _mm256_and_pd(self.0[1], o.0[1]),
+            ])
+        }
+    }
+}
+impl BitOr for M8 {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(self, o: Self) -> Self {
+        // SAFETY: AVX2 code only.
+        unsafe {
+            M8([
+                _mm256_or_pd(self.0[0], o.0[0]),
+                _mm256_or_pd(self.0[1], o.0[1]),
+            ])
+        }
+    }
+}
+impl Not for M8 {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        // SAFETY: AVX2 code only.
+        unsafe {
+            let ones = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+            M8([
+                _mm256_xor_pd(self.0[0], ones),
+                _mm256_xor_pd(self.0[1], ones),
+            ])
+        }
+    }
+}
+
+macro_rules! ycmp {
+    ($a:expr, $b:expr, $p:ident) => {
+        // SAFETY: AVX2 code only.
+        unsafe {
+            M8([
+                _mm256_cmp_pd::<$p>($a.0[0], $b.0[0]),
+                _mm256_cmp_pd::<$p>($a.0[1], $b.0[1]),
+            ])
+        }
+    };
+}
+
+impl Real for F64x8 {
+    type Mask = M8;
+    const WIDTH: usize = 8;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        // SAFETY: AVX2 code only.
+        unsafe { F64x8([_mm256_set1_pd(v), _mm256_set1_pd(v)]) }
+    }
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        Self::from_array(std::array::from_fn(|l| f(l)))
+    }
+    #[inline(always)]
+    fn lane(&self, l: usize) -> f64 {
+        self.to_array()[l]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, l: usize, v: f64) {
+        let mut a = self.to_array();
+        a[l] = v;
+        *self = Self::from_array(a);
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        // SAFETY: AVX2 + FMA code only.
+        unsafe {
+            F64x8([
+                _mm256_fmadd_pd(self.0[0], a.0[0], b.0[0]),
+                _mm256_fmadd_pd(self.0[1], a.0[1], b.0[1]),
+            ])
+        }
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        // SAFETY: AVX2 code only. Clear the sign bit.
+        unsafe {
+            let m = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+            F64x8([_mm256_and_pd(self.0[0], m), _mm256_and_pd(self.0[1], m)])
+        }
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        // maxpd(a, b) gives b when either is NaN; f64::max gives a when b is.
+        let m = y2!(self, o, _mm256_max_pd);
+        Self::select(o.eq(o), m, self)
+    }
+    #[inline(always)]
+    fn clamp(self, lo: f64, hi: f64) -> Self {
+        let (lo, hi) = (Self::splat(lo), Self::splat(hi));
+        let x = Self::select(self.lt(lo), lo, self);
+        Self::select(x.gt(hi), hi, x)
+    }
+    #[inline(always)]
+    fn clamp_to(self, lo: Self, hi: Self) -> Self {
+        let above = Self::select(self.ge(lo), self, lo);
+        Self::select(above.le(hi), above, hi)
+    }
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        self.map(f64::tanh)
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        let (mut a, e) = (self.to_array(), e.to_array());
+        for (x, e) in a.iter_mut().zip(e) {
+            *x = x.powf(e);
+        }
+        Self::from_array(a)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> M8 {
+        ycmp!(self, o, _CMP_GT_OQ)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> M8 {
+        ycmp!(self, o, _CMP_LT_OQ)
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> M8 {
+        ycmp!(self, o, _CMP_GE_OQ)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> M8 {
+        ycmp!(self, o, _CMP_LE_OQ)
+    }
+    #[inline(always)]
+    fn eq(self, o: Self) -> M8 {
+        ycmp!(self, o, _CMP_EQ_OQ)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> M8 {
+        self.abs().lt(Self::splat(f64::INFINITY))
+    }
+    #[inline(always)]
+    fn select(m: M8, a: Self, b: Self) -> Self {
+        // SAFETY: AVX2 code only. blendv(x, y, m) takes y where m is set.
+        unsafe {
+            F64x8([
+                _mm256_blendv_pd(b.0[0], a.0[0], m.0[0]),
+                _mm256_blendv_pd(b.0[1], a.0[1], m.0[1]),
+            ])
+        }
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> M8 {
+        Self::mask_from_fn(|_| b)
+    }
+    #[inline(always)]
+    fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> M8 {
+        let bits: [u64; 8] = std::array::from_fn(|l| (f(l) as u64).wrapping_neg());
+        // SAFETY: same size, any bit pattern.
+        unsafe { std::mem::transmute::<[u64; 8], M8>(bits) }
+    }
+    #[inline(always)]
+    fn mask_lane(m: M8, l: usize) -> bool {
+        // SAFETY: same size, any bit pattern.
+        let bits = unsafe { std::mem::transmute::<M8, [u64; 8]>(m) };
+        bits[l] != 0
+    }
+    #[inline(always)]
+    fn all(m: M8) -> bool {
+        // SAFETY: AVX2 code only.
+        unsafe { _mm256_movemask_pd(m.0[0]) == 0xf && _mm256_movemask_pd(m.0[1]) == 0xf }
+    }
+}
