@@ -26,3 +26,5 @@ pub use scenario::{simulate, Scenario, SimResult};
 
 #[cfg(test)]
 pub(crate) mod physics_tests;
+#[cfg(test)]
+mod truth_tests;
