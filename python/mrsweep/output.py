@@ -90,6 +90,7 @@ _UNITS: dict[str, dict[str, str]] = {
         "fy_gain": "N/A",
         "i_max": "A",
         "v_eps": "m/s",
+        "v_ref": "m/s",
         "v_max": "V",
         "c0a": "N*s/m",
         "c0b": "N*s/(m*V)",
@@ -110,7 +111,9 @@ _UNITS: dict[str, dict[str, str]] = {
         "rate_hz": "Hz",
         "delay": "s",
         "n": "rad/s",
-        "kb": "1/s",
+        # Damping coefficients (force per velocity) whatever the damper model.
+        "c_sky": "N*s/m",
+        "c_ground": "N*s/m",
         "alpha": "1",
     },
     "disturbance": {
@@ -144,6 +147,7 @@ _MEASURE_UNITS: dict[str, dict[str, int]] = {
     "a2": {"m": 1, "s": -2},
 }
 _UNIT_ORDER = ("N", "A", "V", "s", "m")
+_SEMI_ACTIVE = ("skyhook", "groundhook", "hybrid")
 
 
 def _render(exp: Mapping[str, int]) -> str:
@@ -184,15 +188,17 @@ def _case_unit(key: str, options: Mapping[str, str]) -> str:
     if leaf in ("bias", "command"):
         return _render(cmd)
     if leaf == "sensor_noise_rms":
-        return _render(meas)
+        # Semi-active laws read velocity sensors; a PID reads its measure.
+        law = options.get("controller.law", "passive")
+        return _render({"m": 1, "s": -1} if law in _SEMI_ACTIVE else meas)
     if leaf == "kp":
         return _render(_times(cmd, meas, sign=(1, -1)))
     if leaf == "ki":
         return _render(_times(cmd, meas, sec, sign=(1, -1, -1)))
     if leaf == "kd":
         return _render(_times(cmd, meas, sec, sign=(1, -1, 1)))
-    if leaf in ("c_sky", "c_ground"):  # command per unit of absolute/relative velocity
-        return _render(_times(cmd, {"m": 1, "s": -1}, sign=(1, -1)))
+    if leaf == "kb":  # back-calculation: İ = e + kb·(u_sat − u), so kb is measure per command
+        return _render(_times(meas, cmd, sign=(1, -1)))
     return ""
 
 
