@@ -58,7 +58,12 @@ RUN = {
     "dt": (1e-4, S),
     "t_start_metrics": (0.0, S),
 }
-INITIAL = {"z1": (0.0, M), "v1": (0.0, times((M, 1), (S, -1))), "z2": (0.0, M), "v2": (0.0, times((M, 1), (S, -1)))}
+INITIAL = {
+    "z1": (0.0, M),
+    "v1": (0.0, times((M, 1), (S, -1))),
+    "z2": (0.0, M),
+    "v2": (0.0, times((M, 1), (S, -1))),
+}
 PLANT = {
     "m1": (50.0, KG),
     "m2": (500.0, KG),
@@ -113,7 +118,10 @@ DISTURBANCES = [
     ("uniform-random", {"amplitude": (1e-3, M), "sample_hz": (10.0, HZ)}),
     ("shock", {"amplitude": (1e-3, M), "duration": (1e-2, S), "start": (0.0, S)}),
     ("bump", {"height": (1e-3, M), "length": (1.0, M), "speed": (10.0, MPS), "start": (0.0, S)}),
-    ("chirp", {"amplitude": (1e-3, M), "f_start": (1.0, HZ), "f_end": (20.0, HZ), "phase": (0.0, RAD)}),
+    (
+        "chirp",
+        {"amplitude": (1e-3, M), "f_start": (1.0, HZ), "f_end": (20.0, HZ), "phase": (0.0, RAD)},
+    ),
 ]
 METRICS = {
     "z2_peak": M,
@@ -164,8 +172,13 @@ def controller_keys(law: str, model: str, measure: str) -> dict[str, tuple[float
 COMBOS = [
     (model, law, measure)
     for model in COMMAND
-    for law, measure in [("passive", "z2"), *[("pid", m) for m in MEASURE], ("skyhook", "z2"),
-                         ("groundhook", "z2"), ("hybrid", "z2")]
+    for law, measure in [
+        ("passive", "z2"),
+        *[("pid", m) for m in MEASURE],
+        ("skyhook", "z2"),
+        ("groundhook", "z2"),
+        ("hybrid", "z2"),
+    ]
 ]
 
 
