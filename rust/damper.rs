@@ -964,7 +964,8 @@ mod tests {
             let t = k as f64 * h;
             worst = worst.max((x[BW_U] - (1.0 - (-eta * t).exp())).abs());
         }
-        assert!(worst < 1e-9, "max |u − (1 − e^−ηt)| = {worst}");
+        // Measured: 4.0e-14.
+        assert!(worst < 4e-13, "max |u − (1 − e^−ηt)| = {worst}");
         // With a lag tau, the filter follows the lagged command.
         let lagged = Damper::bouc_wen(BoucWen::spencer1997(), 0.01, 0.0);
         let mut x = State::zeros();
@@ -976,7 +977,8 @@ mod tests {
         // Two first-order lags in series (τ = 0.01 s, 1/η) at t = 0.1 s.
         let (a, b, t) = (100.0f64, eta, 0.1);
         let want = 1.0 - (b * (-a * t).exp() - a * (-b * t).exp()) / (b - a);
-        assert!((x[BW_U] - want).abs() < 1e-8, "{} vs {want}", x[BW_U]);
+        // Measured: 1.1e-16.
+        assert!((x[BW_U] - want).abs() < 1e-15, "{} vs {want}", x[BW_U]);
     }
 
     fn mount(model: &str) -> Params {
@@ -1150,15 +1152,17 @@ mod tests {
         let b = Scenario::from_params(&fine, 1).unwrap().run(0);
         assert_eq!(a.status, Status::Ok);
         assert_eq!(b.status, Status::Ok);
-        for name in [
-            "z2_rms",
-            "v2_rms",
-            "stroke2_peak",
-            "energy_dissipated",
-            "transmissibility",
+        // 10× the measured relative differences: 1.3e-4, 4.1e-4, 5.1e-8,
+        // 1.9e-4, 4.3e-4.
+        for (name, tol) in [
+            ("z2_rms", 1.3e-3),
+            ("v2_rms", 4e-3),
+            ("stroke2_peak", 5e-7),
+            ("energy_dissipated", 1.9e-3),
+            ("transmissibility", 4e-3),
         ] {
             let (x, y) = (metric(&a, name), metric(&b, name));
-            assert!((x - y).abs() <= 5e-3 * y.abs(), "{name}: {x} vs {y}");
+            assert!((x - y).abs() <= tol * y.abs(), "{name}: {x} vs {y}");
         }
         // The same dt without sub-steps leaves RK4's stability region: the
         // guard stops it as diverged instead of returning numbers.

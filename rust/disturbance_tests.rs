@@ -323,7 +323,9 @@ fn uniform_random_knots_are_uniform_draws_and_interpolated() {
     let n = knots.len() as f64;
     let mean = knots.iter().sum::<f64>() / n;
     let var = knots.iter().map(|y| y * y).sum::<f64>() / n;
-    assert!(mean.abs() < 0.05 * a, "mean {mean}");
+    // Statistics of 6002 draws (this seed): measured mean 1.8e-3·a (0.24 of
+    // its standard error a/√(3n) = 7.5e-3·a) and variance 6.2e-3 off a²/3.
+    assert!(mean.abs() < 0.015 * a, "mean {mean}");
     assert!((var / (a * a / 3.0) - 1.0).abs() < 0.05, "var {var}");
     // The spline passes through every knot, and its overshoot is bounded.
     for (j, y) in knots.iter().enumerate() {
@@ -439,11 +441,12 @@ fn recorded_reproduces_a_sampled_sine() {
     let jittered: Vec<f64> = (0..=400)
         .map(|i| i as f64 * 0.005 + 0.0015 * ((i as f64 * 0.754_877_666).fract() - 0.5))
         .collect();
-    // (grid, with v0, z tolerance / A, ż tolerance / (Aω))
+    // (grid, with v0, z tolerance / A, ż tolerance / (Aω)); measured:
+    // 5.4e-5 / 3.0e-3, 8.3e-5 / 3.9e-3, 2.1e-7 / 6.7e-6, 4.6e-7 / 1.2e-5.
     let cases = [
         (&uniform, false, 1e-4, 5e-3),
         (&jittered, false, 3e-4, 1e-2),
-        (&uniform, true, 1e-6, 1e-4),
+        (&uniform, true, 1e-6, 6e-5),
         (&jittered, true, 1e-6, 1e-4),
     ];
     for (grid, with_v0, ztol, vtol) in cases {
@@ -596,11 +599,12 @@ fn band_noise_rms_band_and_gaussianity_over_a_long_run() {
             "sample {k}"
         );
     }
-    assert!((measured / rms - 1.0).abs() < 0.05, "rms {measured}");
+    // Measured: rms 1.1e-4 off, skewness 0.016, kurtosis 3.0099.
+    assert!((measured / rms - 1.0).abs() < 1e-3, "rms {measured}");
     let skew = m3 / m2.powf(1.5);
     let kurt = m4 / (m2 * m2);
     assert!(skew.abs() < 0.1, "skewness {skew}");
-    assert!((kurt - 3.0).abs() < 0.15, "kurtosis {kurt}");
+    assert!((kurt - 3.0).abs() < 0.09, "kurtosis {kurt}");
     // Power spectrum (Hann window): share of the power in [f_lo, f_hi].
     let mut re: Vec<f64> = z
         .iter()
@@ -618,7 +622,12 @@ fn band_noise_rms_band_and_gaussianity_over_a_long_run() {
             inside += power;
         }
     }
-    assert!(inside / total >= 0.9, "in-band share {}", inside / total);
+    // Measured: 5.4e-12 of the power outside the band.
+    assert!(
+        inside / total >= 1.0 - 5e-11,
+        "in-band share {}",
+        inside / total
+    );
 }
 
 #[test]

@@ -120,6 +120,7 @@ mod tests {
         let e1 = error_at(0.02);
         let e2 = error_at(0.01);
         let order = (e1 / e2).log2();
-        assert!((order - 4.0).abs() < 0.3, "observed order {order}");
+        // Measured: 3.978.
+        assert!((order - 4.0).abs() < 0.2, "observed order {order}");
     }
 }

@@ -55,6 +55,7 @@ fn free_vibration(equations: &str) -> (f64, f64) {
 #[test]
 fn undamped_free_vibration_conserves_energy() {
     let (_, drift) = free_vibration("newton");
+    // Measured: 1.1e-9.
     assert!(drift < 1e-8, "relative energy drift {drift:e}");
 }
 
@@ -107,6 +108,7 @@ fn final_z2(dt: f64) -> f64 {
 fn rk4_observed_order_is_four_on_the_mount() {
     let (a, b, c) = (final_z2(8e-4), final_z2(4e-4), final_z2(2e-4));
     let order = ((a - b) / (b - c)).abs().log2();
+    // Measured: 3.92.
     assert!((order - 4.0).abs() < 0.3, "observed order {order}");
 }
 
@@ -126,7 +128,8 @@ fn natural_frequencies_solve_the_characteristic_equation() {
     for w in [lo, hi] {
         let w2 = w * w;
         let det = (2.2e6 - 50.0 * w2) * (2e5 - 500.0 * w2) - 2e5 * 2e5;
-        assert!(det.abs() < 1e-6 * 2.2e6 * 2e5, "det {det}");
+        // Measured: 5.2e-15 of the scale.
+        assert!(det.abs() < 5e-14 * 2.2e6 * 2e5, "det {det}");
     }
 }
 

@@ -118,8 +118,16 @@ def test_substepped_coarse_dt_matches_fine_reference():
     coarse, _ = run("bouc-wen", "skyhook", run__dt=5e-4, **common)
     fine, _ = run("bouc-wen", "skyhook", run__dt=1e-5, **common)
     assert coarse["status"] == fine["status"] == "ok"
-    for name in ("z2_rms", "v2_rms", "stroke2_peak", "energy_dissipated", "transmissibility"):
-        assert coarse[name] == pytest.approx(fine[name], rel=2e-3), name
+    # Measured: 8.5e-5, 5.0e-5, 3.4e-5, 1.4e-4, 4.8e-4 relative.
+    tolerance = {
+        "z2_rms": 8e-4,
+        "v2_rms": 5e-4,
+        "stroke2_peak": 3e-4,
+        "energy_dissipated": 1.4e-3,
+        "transmissibility": 4e-3,
+    }
+    for name, rel in tolerance.items():
+        assert coarse[name] == pytest.approx(fine[name], rel=rel), name
 
 
 def test_too_coarse_dt_is_refused_naming_run_dt():

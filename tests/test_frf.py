@@ -1,6 +1,6 @@
 """Frequency response (``mrsweep frf``, issue 6): the steady-state
 transmissibility of the linear passive mount matches the analytic two-mass
-curve within 0.5 % at every frequency; the metric window holds whole periods;
+curve within 5e-6 at every frequency; the metric window holds whole periods;
 controlled and nonlinear cases run through the same sweep; the CLI writes
 frf.parquet and frf.png."""
 
@@ -30,13 +30,13 @@ def test_linear_passive_matches_analytic_within_half_a_percent():
     assert list(df.columns[:5]) == ["case", "freq_hz", "transmissibility", "analytic", "status"]
     assert len(df) == 14 and (df["status"] == "ok").all()
     rel = (df["transmissibility"] / df["analytic"] - 1.0).abs()
-    assert rel.max() < 5e-3, df.assign(rel=rel)
+    assert rel.max() < 5e-6, df.assign(rel=rel)  # measured 6.7e-7
     # Both resonances are in range and the curve really varies.
     assert df["transmissibility"].max() > 3.0 and df["transmissibility"].min() < 0.01
     # The analytic curve is the textbook one: unity at low frequency.
     assert frf.analytic_transmissibility(1e-4, 50.0, 500.0, 2e6, 2e5, 2e3, 2000.0) == pytest.approx(
-        1.0, rel=1e-6
-    )
+        1.0, rel=1e-8
+    )  # measured 1.1e-9 (the curve's own slope at 1e-4 Hz)
 
 
 def test_window_holds_whole_periods_and_skips_the_transient():

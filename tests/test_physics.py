@@ -23,7 +23,18 @@ def analytic_transmissibility(f_hz, m1, m2, c1, c2, b1, b2):
     return abs(z[1])
 
 
-@pytest.mark.parametrize("f_hz", [1.0, 3.2, 8.0, 32.0, 60.0])
+#: Frequency (Hz) -> tolerance: 10x the measured relative error (in the
+#: comment), the transient left of the slow mode after 5 s and RK4's error.
+FRF_TOLERANCE = {
+    1.0: 4e-6,  # measured 3.5e-7
+    3.2: 7e-5,  # measured 7.0e-6
+    8.0: 1.2e-5,  # measured 1.1e-6
+    32.0: 7e-6,  # measured 6.7e-7
+    60.0: 1.6e-4,  # measured 1.6e-5 (|H| is small there: the decaying slow mode shows)
+}
+
+
+@pytest.mark.parametrize("f_hz", list(FRF_TOLERANCE))
 def test_bilateral_steady_state_matches_analytic_frequency_response(f_hz):
     # Frequencies span both resonances (≈3.1 Hz and ≈33 Hz); the metric
     # window [5 s, 10 s] holds a whole number of periods at each.
@@ -33,7 +44,7 @@ def test_bilateral_steady_state_matches_analytic_frequency_response(f_hz):
     )
     want = analytic_transmissibility(f_hz, 50, 500, 2e6, 2e5, 2e3, 2000.0)
     assert m["status"] == "ok"
-    assert m["transmissibility"] == pytest.approx(want, rel=5e-3)
+    assert m["transmissibility"] == pytest.approx(want, rel=FRF_TOLERANCE[f_hz])
 
 
 def reference_metrics(t_end, dt, amplitude, f_hz, beta2):
@@ -73,8 +84,21 @@ def test_unilateral_contact_loss_matches_scipy_dop853():
     want = reference_metrics(t_end, dt, amp, f, 2000.0)
     got, _ = core_run(run__t_end=t_end, run__dt=dt, disturbance__amplitude=amp, disturbance__freq_hz=f)
     assert want["contact_loss_fraction"] > 0.05, "scenario must lose contact"
-    for key, value in want.items():
-        assert got[key] == pytest.approx(value, rel=2e-3), key
+    # 10x the measured relative error of each metric (measured in the comment);
+    # the contact-loss fraction agrees exactly (measured 0), allowed one sample.
+    tolerance = {
+        "z2_peak": 1.6e-5,  # 1.6e-6
+        "z2_rms": 4e-6,  # 3.8e-7
+        "z2_abs_integral": 5e-7,  # 5.3e-8
+        "v2_rms": 5e-6,  # 5.6e-7
+        "stroke2_peak": 2e-4,  # 2.4e-5
+        "energy_dissipated": 4e-5,  # 4.4e-6
+    }
+    assert set(tolerance) | {"contact_loss_fraction"} == set(want)
+    for key, rel in tolerance.items():
+        assert got[key] == pytest.approx(want[key], rel=rel), key
+    n = round(t_end / dt)
+    assert abs(got["contact_loss_fraction"] - want["contact_loss_fraction"]) <= 1.0 / n
 
 
 def final_z2(dt):
@@ -85,7 +109,7 @@ def final_z2(dt):
 def test_rk4_observed_order_is_four():
     a, b, c = final_z2(8e-4), final_z2(4e-4), final_z2(2e-4)
     order = np.log2(abs(a - b) / abs(b - c))
-    assert order == pytest.approx(4.0, abs=0.3)
+    assert order == pytest.approx(4.0, abs=0.3)  # measured 3.92
 
 
 def energy(tr, m1=50.0, m2=500.0, c1=2e6, c2=2e5):
@@ -104,7 +128,7 @@ def test_undamped_free_vibration_energy(equations):
     e = energy(tr)
     drift = np.max(np.abs(e - e[0])) / e[0]
     if equations == "newton":
-        assert drift < 1e-8
+        assert drift < 1e-8  # measured 1.1e-9
     else:
         assert drift > 1e-2, "the printed system should visibly gain or lose energy"
 
@@ -150,12 +174,12 @@ def test_band_limited_noise_statistics_and_seeds():
     params = {"run__t_end": 100.0, "run__dt": 1e-3, "disturbance__rms": 1e-3,
               "disturbance__f_lo": 5.0, "disturbance__f_hi": 20.0}
     m, tr = core_run(opts, seed=11, every=1, **params)
-    assert m["z0_rms"] == pytest.approx(1e-3, rel=0.05)
+    assert m["z0_rms"] == pytest.approx(1e-3, rel=0.02)  # measured 3.3e-3 (finite window)
     z0 = tr["z0"] - tr["z0"].mean()
     spec = np.abs(np.fft.rfft(z0)) ** 2
     freqs = np.fft.rfftfreq(len(z0), d=1e-3)
     inside = spec[(freqs >= 5.0) & (freqs <= 20.0)].sum() / spec.sum()
-    assert inside >= 0.9
+    assert inside >= 0.995  # measured 0.99939: 6e-4 leaks out of the band (window edges)
     again, _ = core_run(opts, seed=11, **params)
     other, _ = core_run(opts, seed=12, **params)
     assert again["z2_rms"] == m["z2_rms"]

@@ -34,8 +34,8 @@ def test_recorded_sampled_sine_reproduces_the_harmonic_run(tmp_path, suffix, wit
     recorded = mrsweep.simulate(
         {**BASE, "disturbance": {"kind": "recorded", "path": str(path)}}, every=0
     ).metrics
-    # Cubic Hermite between 1 kHz samples: measured 5e-9 relative with the
-    # recorded v0 as slopes, 5e-8 with slopes from the samples.
-    tol = 1e-7 if with_v0 else 1e-6
+    # Cubic Hermite between 1 kHz samples: measured 5.5e-9 relative with the
+    # recorded v0 as slopes, 4.7e-8 with slopes from the samples.
+    tol = 5e-8 if with_v0 else 4e-7
     for name in ["z2_rms", "z2_peak", "z2_abs_integral", "z0_rms", "a2_rms", "cmd_mean"]:
         assert recorded[name] == pytest.approx(harmonic[name], rel=tol), name

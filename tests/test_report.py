@@ -208,7 +208,8 @@ def test_harmonic_sweep_matches_the_linear_analytic_curve():
     f = np.array([1.5, 5.0, 12.0])
     got = harmonic_sweep(info, cfg, f, 1e-3)
     want = analytic_transmissibility(f, 50.0, 500.0, 2e6, 2e5, 2e3, 2000.0)
-    np.testing.assert_allclose(got, want, rtol=0.02)
+    # The report's short runs keep some transient; measured 1.5e-8, 1.7e-4, 6.7e-3.
+    assert np.all(np.abs(got / want - 1.0) < [1.5e-7, 1.6e-3, 0.02])
 
 
 def test_cli_report(run, tmp_path, capsys):
