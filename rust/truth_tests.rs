@@ -537,3 +537,147 @@ fn damper_energy_closes_the_mechanical_energy_balance() {
     // Passive viscous: f_d = β2·ṡ2 exactly.
     assert!((first..=last).all(|k| tr.damper_force[k] == beta2 * (tr.v2[k] - tr.v1[k])));
 }
+
+// ------------------------------------------------ regression pins
+
+/// REGRESSION PINS, not truths: values recorded from the code (issue 15) so
+/// that a change to a stream number, the ChaCha8 seeding or the order of the
+/// draws — which would silently alter every published number — fails here.
+/// Re-record them only for an announced change. (The Python side, seeds and
+/// parameter draws, is pinned in tests/test_pins.py.)
+#[test]
+fn pinned_random_streams() {
+    use crate::rng::{keyed, STREAM_DISTURBANCE, STREAM_SENSOR_NOISE};
+    use rand_core::Rng;
+    use rand_distr::{Distribution, StandardNormal};
+    assert_eq!((STREAM_DISTURBANCE, STREAM_SENSOR_NOISE), (1, 2));
+    // The disturbance seed of run.seed 0, replicate 0 (tests/test_pins.py).
+    let seed = 0xBB3C_8EED_90DB_034D_u64;
+    let mut got = Vec::new();
+    for (s, stream) in [
+        (0, STREAM_DISTURBANCE),
+        (seed, STREAM_DISTURBANCE),
+        (seed, STREAM_SENSOR_NOISE),
+    ] {
+        let mut rng = keyed(s, stream);
+        got.push([rng.next_u64(), rng.next_u64()]);
+    }
+    assert_eq!(
+        got,
+        [
+            [0xc16a_7b0f_c8d4_8f13, 0xbcf5_3862_6f55_9066],
+            [0xfe75_aa31_0075_e309, 0x38d2_748b_bdb8_7d08],
+            [0xfb5d_af93_3c4d_aca7, 0xbb18_3b0c_2fd5_66da],
+        ]
+    );
+    // First draws of each consumer, through a run: a random harmonic phase,
+    // band-limited noise, uniform-random knots, PID sensor noise.
+    let harmonic = plant()
+        .with_opt("controller.law", "passive")
+        .with_opt("disturbance.phase", "random")
+        .with("run.t_end", 0.001);
+    let (_, tr) = run(&harmonic, seed);
+    assert_eq!(tr.z0[0].to_bits(), 0xbf03_d115_05a3_ffcc, "harmonic phase");
+    let band = plant()
+        .with_opt("controller.law", "passive")
+        .with_opt("disturbance.kind", "band-limited-noise")
+        .with("disturbance.rms", 1e-3)
+        .with("disturbance.f_lo", 1.0)
+        .with("disturbance.f_hi", 50.0)
+        .with("run.t_end", 0.001);
+    let (_, tr) = run(&band, seed);
+    assert_eq!(
+        [tr.z0[0].to_bits(), tr.z0[10].to_bits()],
+        [0xbf17_a344_a3e8_cb82, 0xbf1e_065f_8c71_243f],
+        "band-limited noise"
+    );
+    let knots = plant()
+        .with_opt("controller.law", "passive")
+        .with_opt("disturbance.kind", "uniform-random")
+        .with("disturbance.amplitude", 1e-3)
+        .with("disturbance.sample_hz", 10.0)
+        .with("run.t_end", 0.2);
+    let (_, tr) = run(&knots, seed);
+    // Knots 0 and 1 (the spline passes through them at t = 0 and 0.1 s).
+    assert_eq!(
+        [tr.z0[0].to_bits(), tr.z0[1000].to_bits()],
+        [0x3f50_2fd4_3f9d_c144, 0xbf42_38b7_2800_9562],
+        "uniform-random knots"
+    );
+    let noisy = plant()
+        .with_opt("controller.law", "pid")
+        .with("controller.kp", 1e6)
+        .with("controller.bias", 1000.0)
+        .with("controller.sensor_noise_rms", 1e-4)
+        .with("controller.delay", 1e-3)
+        .with("run.t_end", 0.001);
+    let (_, tr) = run(&noisy, seed);
+    // Until the 1 ms delayed measurement arrives the PID sees z2(0) = 0 plus
+    // noise: cmd_k = bias − kp·rms·g_k with g_k the stream's standard normals.
+    let pins = [
+        0x408b_6a53_a79b_a588_u64,
+        0x408d_fa02_cbba_59e5,
+        0x4089_5568_b457_5246,
+    ];
+    let mut normals = keyed(seed, STREAM_SENSOR_NOISE);
+    for (k, pin) in pins.iter().enumerate() {
+        assert_eq!(tr.cmd[k].to_bits(), *pin, "sensor noise sample {k}");
+        let g: f64 = StandardNormal.sample(&mut normals);
+        assert!(
+            (tr.cmd[k] - (1000.0 - 1e6 * 1e-4 * g)).abs() < 1e-9,
+            "sample {k}"
+        );
+    }
+}
+
+#[test]
+fn bingham_force_is_its_formula_including_the_yield_term() {
+    // F = (c0 + β2)·ṡ2 + (fy0 + fy_gain·i)·tanh(ṡ2/v_eps) while in contact,
+    // checked on the recorded stroke rate for a current held by the passive
+    // law and for one that a PID moves over the whole range.
+    let (c0, beta2, fy0, fy_gain, v_eps) = (500.0, 150.0, 20.0, 400.0, 1e-2);
+    let delta2 = M2 * G / C2;
+    for law in ["passive", "pid"] {
+        let p = plant()
+            .with_opt("damper.model", "bingham")
+            .with("damper.c0", c0)
+            .with("damper.beta2", beta2)
+            .with("damper.fy0", fy0)
+            .with("damper.fy_gain", fy_gain)
+            .with("damper.v_eps", v_eps)
+            .with("damper.i_max", 2.0)
+            .with_opt("controller.law", law)
+            .with("controller.command", 1.5)
+            .with("controller.kp", 2e3)
+            .with("controller.bias", 1.0)
+            .with("disturbance.amplitude", 2e-3)
+            .with("disturbance.freq_hz", 8.0)
+            .with("run.t_end", 0.5);
+        let (_, tr) = run(&p, 0);
+        let (mut yield_share, mut contact) = (0.0f64, 0);
+        for k in 0..tr.t.len() {
+            if tr.z2[k] - tr.z1[k] > delta2 {
+                assert_eq!(tr.damper_force[k], 0.0);
+                continue;
+            }
+            contact += 1;
+            let r2 = tr.v2[k] - tr.v1[k];
+            let yield_force = (fy0 + fy_gain * tr.cmd[k]) * (r2 / v_eps).tanh();
+            let want = (c0 + beta2) * r2 + yield_force;
+            // Measured: 0 (the same operations); the bound is rounding.
+            assert!(
+                (tr.damper_force[k] - want).abs() <= 1e-14 * want.abs().max(1.0),
+                "{law} at t = {}: {} vs {want}",
+                tr.t[k],
+                tr.damper_force[k]
+            );
+            yield_share = yield_share.max(yield_force.abs() / want.abs().max(1e-12));
+        }
+        assert!(contact > 1000, "{law}");
+        // The yield term is a real part of the force, not a rounding.
+        assert!(yield_share > 0.5, "{law}: yield share {yield_share}");
+        if law == "pid" {
+            assert!(tr.cmd.iter().any(|&c| c == 0.0) && tr.cmd.iter().any(|&c| c == 2.0));
+        }
+    }
+}
