@@ -38,8 +38,7 @@ DAMPERS = {
 }
 #: Native command scale of each model (N·s/m, A, V).
 SCALE = {"viscous": 1e4, "bingham": 1.0, "bouc-wen": 1.0}
-#: The laws of SPEC §3. Laws the core does not accept yet are skipped with a
-#: note: extend GAINS when a new law lands.
+#: The laws of README §Config; the core must accept every one.
 LAWS = ["passive", "pid", "skyhook", "groundhook", "hybrid"]
 
 
@@ -64,17 +63,12 @@ def run(model: str, law: str = "passive", every: int = 0, options=None, seed: in
     return _core.simulate(opts, params, seed, every)
 
 
-def accepted_laws() -> list[str]:
-    out = []
+def test_the_core_accepts_every_law_and_refuses_others():
     for law in LAWS:
-        try:
-            run("viscous", law, run__t_end=0.01)
-        except ValueError as e:
-            if "controller.law" in str(e):
-                continue
-            raise
-        out.append(law)
-    return out
+        m, _ = run("viscous", law, run__t_end=0.01)
+        assert m["status"] == "ok", law
+    with pytest.raises(ValueError, match=r"^controller\.law: "):
+        run("viscous", "lqr", run__t_end=0.01)
 
 
 def test_bingham_with_zero_yield_is_the_viscous_damper():
@@ -92,8 +86,7 @@ def test_bingham_with_zero_yield_is_the_viscous_damper():
 
 @pytest.mark.parametrize("model", list(DAMPERS))
 def test_every_law_drives_every_model_within_its_native_range(model):
-    laws = accepted_laws()
-    assert {"passive", "pid"} <= set(laws)
+    laws = LAWS
     lo, hi = {"viscous": (200.0, 2e4), "bingham": (0.0, 2.0), "bouc-wen": (0.0, 2.25)}[model]
     for law in laws:
         for variant in ("continuous", "on-off"):
@@ -147,18 +140,51 @@ def test_stroke_beyond_v_ref_stops_as_diverged_not_garbage():
     assert all(math.isnan(slow[n]) for n in ("z2_rms", "transmissibility"))
 
 
+#: Spencer, Dyke, Sain & Carlson (1997), J. Eng. Mech. 123(3), Table 1,
+#: converted here from N, cm, s, V to SI (the paper's 21.0 N·s/cm = 2100 N·s/m).
+SPENCER_1997_SI = {
+    "c0a": 21.0e2,
+    "c0b": 3.50e2,
+    "k0": 46.9e2,
+    "c1a": 283.0e2,
+    "c1b": 2.95e2,
+    "k1": 5.00e2,
+    "x0": 14.3e-2,
+    "alpha_a": 140.0e2,
+    "alpha_b": 695.0e2,
+    "gamma": 363.0e4,
+    "beta": 363.0e4,
+    "a": 301.0,
+    "n": 2.0,
+    "eta": 190.0,
+}
+
+
 def test_bouc_wen_through_the_config_uses_the_spencer_preset():
-    cfg = mrsweep.load_config(
-        {
-            "run": {"t_end": 0.3, "dt": 1e-4},
-            "plant": {"m1": 50.0, "m2": 500.0, "c1": 2e6, "c2": 2e5, "beta1": 2e3},
-            "damper": {"model": "bouc-wen"},
-            "controller": {"law": "passive", "command": 2.25},
-            "disturbance": {"kind": "harmonic", "amplitude": 1e-3, "freq_hz": 15.0},
-        }
+    base = {
+        "run": {"t_end": 0.3, "dt": 1e-4},
+        "plant": {"m1": 50.0, "m2": 500.0, "c1": 2e6, "c2": 2e5, "beta1": 2e3},
+        "damper": {"model": "bouc-wen"},
+        "controller": {"law": "passive", "command": 2.25},
+        "disturbance": {"kind": "harmonic", "amplitude": 1e-3, "freq_hz": 15.0},
+    }
+    preset = mrsweep.simulate(mrsweep.load_config(base), every=0)
+    assert preset.success
+    # The preset is the paper's parameters: spelling them out gives the same bits,
+    # and a 1 % change of one of them (c1a) changes the response.
+    explicit = {**base, "damper": {"model": "bouc-wen", **SPENCER_1997_SI}}
+    spelled = mrsweep.simulate(mrsweep.load_config(explicit), every=0)
+    assert spelled.metrics.keys() == preset.metrics.keys()
+    for name, value in preset.metrics.items():
+        assert spelled.metrics[name] == value or (
+            math.isnan(value) and math.isnan(spelled.metrics[name])
+        ), name
+    other = {**base, "damper": {"model": "bouc-wen", "c1a": 1.01 * SPENCER_1997_SI["c1a"]}}
+    assert (
+        mrsweep.simulate(mrsweep.load_config(other), every=0).metrics["f2_peak"]
+        != (preset.metrics["f2_peak"])
     )
-    res = mrsweep.simulate(cfg, every=10)
-    assert res.success
+    cfg = mrsweep.load_config(base)
     with pytest.raises(mrsweep.ConfigError, match="controller.command"):
         mrsweep.load_config(
             {

@@ -187,14 +187,41 @@ def test_summary_md_numbers_equal_the_parquet_table(run):
     assert "27.7x" in (rep / "summary.md").read_text()
 
 
-def test_time_history_replays_the_reported_scenario(run):
-    out, _ = run
+def test_time_history_replays_the_reported_scenario(run, tmp_path, monkeypatch):
+    # The report's time histories are re-simulated: record which scenario each
+    # one replays and check it is replicate 0 of the case's reported grid
+    # point, and that the replay reproduces that row of the table.
+    out, rep = run
     df = read_results(out)
-    cfg = mrsweep.load_config(CONFIG)
-    k = int(df[(df.case == "skyhook") & (df.replicate == 0)]["scenario_id"].iloc[0])
-    res = mrsweep.simulate(cfg, k, every=0)
-    row = df[df.scenario_id == k].iloc[0]
-    assert res.metrics["z2_abs_integral"] == row["z2_abs_integral"]
+    from mrsweep import simulation
+
+    replayed = []
+    real = simulation.simulate
+
+    def spy(cfg, scenario=0, every=1, **kw):
+        res = real(cfg, scenario, every=every, **kw)
+        replayed.append((scenario, res))
+        return res
+
+    monkeypatch.setattr(simulation, "simulate", spy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        make_report(out, tmp_path / "rep", frf=False)
+    summary = json.loads((rep / "summary.json").read_text())
+    want = {}
+    for c in summary["cases"]:
+        sel = df[
+            (df.case == c["name"]) & (df.point_id == c["reported_point"]) & (df.replicate == 0)
+        ]
+        want[c["name"]] = int(sel["scenario_id"].iloc[0])
+    assert sorted(k for k, _ in replayed) == sorted(want.values())
+    for k, res in replayed:
+        row = df[df.scenario_id == k].iloc[0]
+        assert row["replicate"] == 0
+        for name in ("z2_abs_integral", "z2_peak", "cmd_mean"):
+            assert res.metrics[name] == row[name] or (
+                math.isnan(res.metrics[name]) and math.isnan(row[name])
+            ), (k, name)
 
 
 def test_harmonic_sweep_matches_the_linear_analytic_curve():
