@@ -144,3 +144,46 @@ def test_explicit_keys():
         assert r.objective <= r.base_objective
         with pytest.raises(mrsweep.ConfigError, match="--keys"):
             tune(cfg, budget=12, progress=False, keys=["c_sky"])
+
+
+def test_seed_and_replications_select_the_held_out_tuning_disturbances(tmp_path):
+    # `tune --seed S --replications R` (README: tuning on other disturbances
+    # than the reported run): the objective is the mean over replicates 0..R-1
+    # of run.seed S, not of the config's run.seed.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = tune(SMALL, budget=6, progress=False, jobs=1, seed=2024, replications=5)
+    assert (r.seed, r.replications) == (2024, 5)
+    on_tuning = held_out(SMALL, r.gains, seed=2024, replications=5)
+    assert r.objective == pytest.approx(on_tuning.mean(), rel=1e-12)
+    on_config = held_out(SMALL, r.gains, seed=SMALL["run"]["seed"], replications=5)
+    assert abs(on_config.mean() / on_tuning.mean() - 1.0) > 1e-3, "the seeds must matter"
+    base = held_out(SMALL, r.base_gains, seed=2024, replications=5)
+    assert r.base_objective == pytest.approx(base.mean(), rel=1e-12)
+    # The CLI passes both through and records them in the written file.
+    path = tmp_path / "small.toml"
+    path.write_text(
+        "\n".join(
+            f"[{sec}]\n" + "\n".join(f"{k} = {_toml(v)}" for k, v in vals.items())
+            for sec, vals in SMALL.items()
+        ),
+        encoding="utf-8",
+    )
+    out = tmp_path / "best.toml"
+    args = argparse.Namespace(
+        config=str(path),
+        objective="z2_abs_integral",
+        budget=6,
+        output=str(out),
+        no_progress=True,
+        jobs=1,
+        seed=2024,
+        replications=5,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(args) == 0
+    text = out.read_text()
+    assert "over 5 replicates (run.seed = 2024)" in text
+    parsed = tomllib.loads(text)["controller"]
+    assert parsed == pytest.approx(r.gains, rel=1e-12)
