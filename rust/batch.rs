@@ -182,6 +182,7 @@ mod tests {
                 .with_opt("controller.anti_windup", "back-calculation")
                 .with("controller.kb", 0.5),
             base.clone().with_opt("controller.measure", "z2-z0"),
+            base.clone().with_opt("controller.measure", "v2"),
             base.clone().with_opt("controller.law", "passive"),
             base.clone().with("run.t_start_metrics", 0.1),
             base.clone()
@@ -196,6 +197,19 @@ mod tests {
                 assert_eq!(bits(&fast), bits(&slow), "isa level {isa}");
             }
             crate::lanes::set_isa_cap(u8::MAX);
+        }
+    }
+
+    #[test]
+    fn every_pid_measure_takes_its_documented_path() {
+        // z2, z2-z0 and v2 run in the lanes (the matrix above checks their
+        // bits); a2 needs one more derivative evaluation per step and runs
+        // on the scalar path, whose a2 truth is in truth_tests.rs.
+        let (base, _, _) = mixed();
+        for (measure, lanes) in [("z2", true), ("z2-z0", true), ("v2", true), ("a2", false)] {
+            let p = base.clone().with_opt("controller.measure", measure);
+            let sc = Scenario::from_params(&p, 0).unwrap();
+            assert_eq!(lane_eligible(&sc), lanes, "{measure}");
         }
     }
 
