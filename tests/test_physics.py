@@ -4,6 +4,7 @@ nonlinear (contact-loss) model, RK4's order, energy, statistics."""
 
 from __future__ import annotations
 
+import mrsweep
 import numpy as np
 import pytest
 from conftest import core_run
@@ -193,3 +194,68 @@ def test_diverging_run_is_marked_not_raised():
     assert np.isnan(m["z2_rms"])
 
 
+
+
+def test_every_metric_is_its_definition_on_the_recorded_trace():
+    # A PID run that saturates at both ends of [200, 2e4] and lifts m2 off:
+    # each metric recomputed from README §Metrics on the trace's points
+    # t_k = k·dt >= t_start_metrics (k >= 1).
+    dt, t_start = 1e-4, 0.3
+    m, tr = core_run(
+        {"controller.law": "pid"}, every=1, run__t_end=1.5, run__t_start_metrics=t_start,
+        controller__kp=1e6, controller__kd=1e4, controller__bias=1000,
+        disturbance__amplitude=0.02, disturbance__freq_hz=3.0,
+    )
+    w = {k: np.asarray(v)[round(t_start / dt):] for k, v in tr.items()}
+    d1, d2 = (50.0 + 500.0) * 9.81 / 2e6, 500.0 * 9.81 / 2e5
+    stroke, rate = w["z2"] - w["z1"], w["v2"] - w["v1"]
+    sat = (w["cmd"] <= 200.0) | (w["cmd"] >= 2e4)
+    assert (w["cmd"] == 200.0).any() and (w["cmd"] == 2e4).any() and not sat.all()
+    lifted = (w["z1"] - w["z0"] > d1) | (stroke > d2)
+    assert 0.05 < lifted.mean() < 0.95
+    rms = lambda x: np.sqrt(np.mean(x**2))
+    want = {
+        "z2_peak": np.abs(w["z2"]).max(),
+        "z2_rms": rms(w["z2"]),
+        "z2_abs_integral": np.abs(w["z2"]).sum() * dt,
+        "v2_rms": rms(w["v2"]),
+        "a2_rms": rms(w["a2"]),
+        "a2_peak": np.abs(w["a2"]).max(),
+        "stroke2_peak": np.abs(stroke).max(),
+        "z0_rms": rms(w["z0"]),
+        "transmissibility": rms(w["z2"]) / rms(w["z0"]),
+        "f2_peak": np.abs(w["f2"]).max(),
+        # The viscous damper's β2·ṡ2 times ṡ2 while in contact (not the force column).
+        "energy_dissipated": np.sum(np.where(stroke <= d2, w["beta2"] * rate**2, 0.0)) * dt,
+        "cmd_mean": w["cmd"].mean(),
+        "saturation_fraction": sat.mean(),
+        "contact_loss_fraction": lifted.mean(),
+    }
+    assert set(want) == set(mrsweep.METRIC_NAMES)
+    for name, value in want.items():
+        # Measured: at most 2.1e-15 relative (summation order, fused multiply-adds).
+        assert m[name] == pytest.approx(value, rel=2e-14), name
+
+
+def test_pid_command_is_the_difference_equation():
+    # README §Config: u = bias + Kp·e + Ki·I + Kd·D on e = −z2, with
+    # I_k = I_{k−1} + h·e_k and the derivative filter N/(1 + N/s) by forward
+    # Euler: D_k = N·(e_k − F_k), F_{k+1} = F_k + h·N·(e_k − F_k); without
+    # anti-windup the command is clip(u). Evaluated as linear filters.
+    from scipy.signal import lfilter
+
+    h, n, kp, ki, kd, bias = 1e-4, 100.0, 3e7, 1e7, 2e4, 1000.0
+    _, tr = core_run(
+        {"controller.law": "pid", "controller.anti_windup": "none"}, every=1, run__t_end=0.5,
+        controller__kp=kp, controller__ki=ki, controller__kd=kd, controller__n=n,
+        controller__bias=bias, disturbance__freq_hz=3.0,
+    )
+    e = -np.asarray(tr["z2"])
+    integral = np.cumsum(e) * h
+    # F_k = Σ_{j<k} hN(1 − hN)^{k−1−j} e_j: a one-pole filter delayed by one sample.
+    f = lfilter([0.0, h * n], [1.0, -(1.0 - h * n)], e)
+    u = bias + kp * e + ki * integral + kd * n * (e - f)
+    want = np.clip(u, 200.0, 2e4)
+    assert (want == 200.0).any() and (want == 2e4).any() and ((want > 200) & (want < 2e4)).sum() > 100
+    # Measured: at most 3.6e-16 of the range (cumsum and lfilter rounding).
+    np.testing.assert_allclose(tr["cmd"], want, rtol=0, atol=2e4 * 3e-15)
