@@ -10,7 +10,8 @@ unilateral contact, viscous MR damper [200, 2e4], PID on beta2 sampled every
 step (bias 1000, n = 100, clamping anti-windup) over a 10 x 10 x 20 kp x ki x kd
 grid, harmonic base 1 mm at 15 Hz, dt = 1e-4 over 5 s, every SPEC §5 metric:
 
-  c-ref-1t / c-ref-2t   ../shared/perf-reference/limit.c, built as its `run`
+  c-ref-1t / c-ref-2t   the hand-written C reference limit.c (the directory
+                        $MRSWEEP_PERF_REFERENCE names), built as its `run`
                         script builds it, on 1 and 2 threads (it computes three
                         of the metrics; see benches/README.md)
   numpy                 arrays of all scenarios, a Python loop over the steps
@@ -63,7 +64,9 @@ from mrsweep import _core
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 BENCH_TOML = HERE / "bench.toml"
-PERF_REFERENCE = REPO.parent / "shared" / "perf-reference"
+#: The hand-written C reference of the bench case (limit.c, model.h), not part
+#: of this repository: the directory MRSWEEP_PERF_REFERENCE names, if set.
+PERF_REFERENCE = Path(os.environ.get("MRSWEEP_PERF_REFERENCE", "/nonexistent"))
 
 # The SPEC §5 metric columns, in the core's order.
 METRICS = list(_core.METRIC_NAMES)
@@ -78,7 +81,7 @@ TARGETS = {
 RUN_TARGET = 1.6  # mrsweep run -j 2 over the one-core kernel
 VARIANT_TARGET = 2.0  # noise / 1 kHz PID within 2x of the harmonic kernel
 AGREE_EXACT = 1e-9  # numpy / numba against the kernel
-AGREE_SCIPY = 1e-3  # adaptive solve_ivp against fixed-step RK4
+AGREE_SCIPY = 1e-3  # adaptive solve_ivp (continuous PID) against fixed-step RK4: measured 3.2e-4
 
 _step_doc = """
 The discrete algorithm (mrsweep's, mirrored by every peer). At step k, t = k*dt:
@@ -541,13 +544,26 @@ STRICT_FLAGS = [
 
 
 def build_c_reference(
-    tmp: Path, flags: list[str] | None = None, name: str = "limit"
+    tmp: Path, flags: list[str] | None = None, name: str = "limit", amplitude: float | None = None
 ) -> tuple[Path | None, str]:
-    """Builds ../shared/perf-reference/limit.c as its `run` script does
-    (or with `flags`). Returns (binary or None, message)."""
+    """Builds the C reference's limit.c as its `run` script does (or with
+    `flags`). `amplitude` (m) builds a copy whose base amplitude AMP is that
+    instead of 1 mm (e.g. 1 cm: the PID saturates at both ends and element 1
+    lifts off). Returns (binary or None, message)."""
     src = PERF_REFERENCE / "limit.c"
     if not src.is_file():
-        return None, f"C reference skipped: {src} not found"
+        return None, f"C reference skipped: {src} not found (set MRSWEEP_PERF_REFERENCE)"
+    if amplitude is not None:
+        copy = tmp / f"{name}-src"
+        copy.mkdir(exist_ok=True)
+        shutil.copy2(src, copy / "limit.c")
+        header = (PERF_REFERENCE / "model.h").read_text()
+        if header.count("#define AMP 1e-3\n") != 1:
+            return None, "C reference skipped: model.h has no '#define AMP 1e-3' to change"
+        (copy / "model.h").write_text(
+            header.replace("#define AMP 1e-3\n", f"#define AMP {amplitude!r}\n")
+        )
+        src = copy / "limit.c"
     gcc = shutil.which("gcc")
     if gcc is None:
         return None, "C reference skipped: gcc not found"
@@ -571,12 +587,15 @@ def run_c_reference(exe: Path, n: int, threads: int) -> dict[str, float]:
     }
 
 
-def c_reference_work(n: int) -> dict[str, np.ndarray]:
+def c_reference_work(n: int, amplitude: float | None = None) -> dict[str, np.ndarray]:
     """The C reference's own scenarios (limit.c `scen`): kp = 1e6 (i%10)/10,
     ki = 1e5 ((i/10)%10)/10, kd = 1e4 ((i/100)%20)/20 and a per-scenario base
-    phase 2 pi i / N, as columns for the kernel."""
+    phase 2 pi i / N, as columns for the kernel (and the base amplitude of a
+    build_c_reference(amplitude=...) copy)."""
     i = np.arange(n)
+    extra = {} if amplitude is None else {"disturbance.amplitude": np.full(n, float(amplitude))}
     return {
+        **extra,
         "controller.kp": 1e6 * (i % 10).astype(np.float64) / 10.0,
         "controller.ki": 1e5 * ((i // 10) % 10).astype(np.float64) / 10.0,
         "controller.kd": 1e4 * ((i // 100) % 20).astype(np.float64) / 20.0,

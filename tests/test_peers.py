@@ -3,9 +3,9 @@
 The peers benchmark is only meaningful if every peer does the same work; this
 checks it on a tiny case (16 scenarios of the bench grid x 2,000 steps) in a
 few seconds: numpy (and numba, where installed) to 1e-9 relative on every
-metric, scipy's adaptive solve_ivp (continuous-time PID) to 1e-3, and the C
-reference of ../shared/perf-reference (where it and gcc are present) through
-its checksum.
+metric, scipy's adaptive solve_ivp (continuous-time PID) to 1e-3, and the
+hand-written C reference (the directory $MRSWEEP_PERF_REFERENCE names, where it
+and gcc are present) through its checksum, over its whole gain grid.
 """
 
 from __future__ import annotations
@@ -94,19 +94,32 @@ def test_scipy_peer_agrees_with_kernel(tiny):
     assert d <= peers.AGREE_SCIPY, (d, where)
 
 
-def test_c_reference_checksum_matches_kernel(tmp_path):
+@pytest.mark.parametrize("amplitude", [None, 1e-2], ids=["bench-1mm", "saturating-1cm"])
+def test_c_reference_checksum_matches_kernel(tmp_path, amplitude):
+    # All 2,000 of the C reference's own scenarios: its whole kp x ki x kd grid
+    # (kd up to 9,500), once on the bench case and once on a copy built with a
+    # 1 cm base, where the PID saturates at both ends and element 1 lifts off.
     if not (peers.PERF_REFERENCE / "limit.c").is_file() or shutil.which("gcc") is None:
-        pytest.skip("../shared/perf-reference or gcc not available")
-    exe, msg = peers.build_c_reference(tmp_path)
+        pytest.skip("the C reference ($MRSWEEP_PERF_REFERENCE) or gcc not available")
+    exe, msg = peers.build_c_reference(tmp_path, amplitude=amplitude)
     assert exe is not None, msg
-    n = 16
+    n = 2000
     c = peers.run_c_reference(exe, n, 1)
     cfg, _ = peers.load_bench()  # limit.c always runs the full 50,000 steps
     case = cfg.cases[0]
     seeds = np.zeros(n, dtype=np.uint64) + cfg.chunk(0, 1).seed[0]
-    m = _core.run_batch(case.options, case.params, peers.c_reference_work(n), seeds)
+    work = peers.c_reference_work(n, amplitude)
+    assert len(set(work["controller.kd"])) == 20 and work["controller.kd"].max() == 9500.0
+    m = _core.run_batch(case.options, case.params, work, seeds)
+    assert (m["status"] == 0).all()
+    if amplitude is not None:
+        assert (m["saturation_fraction"] > 0).mean() > 0.5, "the case must saturate"
+        assert m["saturation_fraction"].max() > 0.2
+        assert (m["contact_loss_fraction"] > 0).any(), "the case must lose contact"
     mine = float(np.sum((m["z2_peak"] + m["z2_rms"]) + m["z2_abs_integral"]))
-    assert abs(mine - c["checksum"]) <= 1e-9 * abs(mine)
+    # Measured: 1.3e-15 (1 mm) and 3.1e-15 (1 cm) relative: the same
+    # operations, summed in another order.
+    assert abs(mine - c["checksum"]) <= 3e-14 * abs(mine), (mine, c["checksum"])
 
 
 def test_max_rel_diff():
