@@ -6,6 +6,7 @@ expands sweeps, drives them across cores and writes Parquet.
 
 from mrsweep._core import __version__
 from mrsweep.config import Config, load_config
+from mrsweep.design import expand
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.runner import read_results, sweep
 from mrsweep.simulation import METRIC_NAMES, SimulationResult, simulate
@@ -17,6 +18,7 @@ __all__ = [
     "MrsweepWarning",
     "SimulationResult",
     "__version__",
+    "expand",
     "load_config",
     "read_results",
     "simulate",

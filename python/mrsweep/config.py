@@ -59,6 +59,14 @@ from typing import Any
 
 import numpy as np
 
+from mrsweep.design import (
+    DISTRIBUTIONS,
+    NEW_DISTRIBUTIONS,
+    Design,
+    parse_design,
+    parse_distribution,
+    random_axis_keys,
+)
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.grid import (
     Axis,
@@ -86,7 +94,7 @@ _DRAW_BLOCK = 1 << 20
 
 SECTIONS = ("run", "plant", "damper", "controller", "disturbance")
 CASE_SECTIONS = ("plant", "damper", "controller", "disturbance")
-AXIS_FORMS = ("linspace", "geomspace", "uniform", "normal")
+AXIS_FORMS = ("linspace", "geomspace", *DISTRIBUTIONS)
 
 
 # ---------------------------------------------------------------- schema
@@ -357,6 +365,7 @@ class _Ctx:
         self.base_dir = source.parent if source is not None else Path.cwd()
         self.run_seed = 0
         self.replications = 1
+        self.design: Design | None = None
         self.warnings: list[str] = []
         self.files: dict[Path, tuple[dict[str, np.ndarray], str]] = {}
 
@@ -463,8 +472,8 @@ def _parse_num_inner(spec: Num, raw: object, key: str, ctx: _Ctx, path: str) -> 
         if len(raw) != 1 or len(forms) != 1:
             raise ConfigError(
                 key,
-                "an axis table must have exactly one of linspace, geomspace, uniform, "
-                f"normal, got {_show(raw)}",
+                f"an axis table must have exactly one of {', '.join(AXIS_FORMS)}, "
+                f"got {_show(raw)}",
             )
         form = forms[0]
         arg = raw[form]
@@ -483,6 +492,8 @@ def _parse_num_inner(spec: Num, raw: object, key: str, ctx: _Ctx, path: str) -> 
                 vals = np.linspace(a, b, n)
             _check_values(spec, vals, key, lambda i: f"{form} value {i}: ")
             return _grid(path, form, vals, {form: [a, b, n]})
+        if form in NEW_DISTRIBUTIONS:
+            return _random(spec, key, path, form, parse_distribution(form, arg, key), ctx)
         if form == "uniform":
             a, b = _finite_pair(arg, key, form, 2, "low, high")
             if a > b:
@@ -507,9 +518,16 @@ def _grid(key: str, kind: str, vals: np.ndarray, declared: object) -> _Num:
 
 
 def _random(
-    spec: Num, key: str, path: str, kind: str, dist: tuple[float, float], ctx: _Ctx
+    spec: Num, key: str, path: str, kind: str, dist: tuple[float, ...], ctx: _Ctx
 ) -> _Num:
-    """A per-replicate draw, checked for every replicate at load time."""
+    """A per-replicate draw, checked for every replicate at load time (under
+    [design]: a design column, checked at every design row)."""
+    declared = {kind: list(dist)}
+    if ctx.design is not None:
+        v = ctx.design.values(path, kind, dist)
+        _check_values(spec, v, key, lambda i: f"{kind} value at design row {i}: ")
+        ax = Axis(key=path, kind=kind, dist=dist, declared=declared, design=v)  # type: ignore[arg-type]
+        return _Num(path, float(v[0]), float(v.min()), float(v.max()), declared, ax)
     lo, hi, base = math.inf, -math.inf, math.nan
     for start in range(0, ctx.replications, _DRAW_BLOCK):
         r = np.arange(start, min(start + _DRAW_BLOCK, ctx.replications), dtype=np.uint64)
@@ -868,6 +886,7 @@ class _CaseBuilder:
             first_id=0,
             replications=self.ctx.replications,
             run_seed=self.ctx.run_seed,
+            n_design=self.ctx.design.n_rows if self.ctx.design is not None else 1,
         )
         # The resolved case: sections in declaration order, then the defaulted ones.
         sec_order = list(self.src.sections) + [
@@ -1291,6 +1310,7 @@ class Config:
     record_every: int = field(repr=False)
     chunk_size: int | None = field(repr=False)
     swept_keys: list[str] = field(repr=False)
+    design: Design | None = field(default=None, repr=False)
 
     def case(self, name: str) -> Case:
         for c in self.cases:
@@ -1343,6 +1363,8 @@ class Config:
                 lines.append(f"    {a.key:<{width}}  {a.describe()}")
             if not c.axes:
                 lines.append("    (no axes)")
+        if self.design is not None:
+            lines.append(self.design.describe())
         lines.append(
             f"total: {self.n_scenarios} scenarios in {len(self.cases)} case{'s' * (len(self.cases) != 1)}"
         )
@@ -1430,9 +1452,10 @@ def _read_toml(path: Path) -> dict[str, Any]:
 
 
 def _build(top: dict[str, Any], ctx: _Ctx) -> Config:
-    _unknown(top, {*SECTIONS, "case"}, lambda k: k)
+    _unknown(top, {*SECTIONS, "case", "design"}, lambda k: k)
     if "run" not in top:
         raise ConfigError("run", "missing required section [run] (t_end and dt are required)")
+    ctx.design = parse_design(top.get("design"), random_axis_keys(top), _seed_of(top))
     run = _run_section(top["run"], ctx)
 
     cases: list[Case] = []
@@ -1456,6 +1479,8 @@ def _build(top: dict[str, Any], ctx: _Ctx) -> Config:
         swept += [a.key for a in c.axes if a.key not in swept]
 
     resolved = {"run": run.resolved, "case": resolved_cases}
+    if ctx.design is not None:
+        resolved["design"] = ctx.design.resolved
     h = hashlib.sha256()
     # Axis order fixes the ids, so it is hashed explicitly: sort_keys would lose it.
     h.update(
@@ -1479,4 +1504,11 @@ def _build(top: dict[str, Any], ctx: _Ctx) -> Config:
         record_every=run.record_every,
         chunk_size=run.chunk_size,
         swept_keys=swept,
+        design=ctx.design,
     )
+
+
+def _seed_of(top: dict[str, Any]) -> int:
+    """run.seed, validated, before [run] is parsed (the design needs it first)."""
+    raw = top["run"].get("seed", 0) if isinstance(top["run"], dict) else 0
+    return _parse_int(RUN["seed"], raw, "run.seed")

@@ -31,9 +31,19 @@ Random parameter draws, a function of ``(run.seed, replicate, key)`` only
 
         uniform = [a, b]     ->  a + (b - a) * u1(r)
         normal  = [mean, sd] ->  mean + sd * sqrt(-2 ln u1(r)) * cos(2 pi u2(r))   (Box-Muller)
+        lognormal, truncnormal, triangular -> their inverse CDF at u1(r)
+                                (mrsweep.design.ppf)
 
     Every case sees the same underlying numbers for a key at replicate r (common
     random numbers), and a replicate's value does not depend on ``replications``.
+
+Joint designs (``[design]``, see :mod:`mrsweep.design`)
+    The random-draw axes then take their values from the design's rows instead
+    of per replicate, and the design multiplies the grid::
+
+        point_id = grid_point * n_design + design_row
+
+    (``n_design`` = 1 without a design, so the ids above are unchanged).
 """
 
 from __future__ import annotations
@@ -47,9 +57,11 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-AxisKind = Literal["list", "linspace", "geomspace", "uniform", "normal"]
+AxisKind = Literal[
+    "list", "linspace", "geomspace", "uniform", "normal", "lognormal", "truncnormal", "triangular"
+]
 GRID_KINDS: tuple[str, ...] = ("list", "linspace", "geomspace")
-RANDOM_KINDS: tuple[str, ...] = ("uniform", "normal")
+RANDOM_KINDS: tuple[str, ...] = ("uniform", "normal", "lognormal", "truncnormal", "triangular")
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -96,7 +108,7 @@ def _unit(x: SeedArray) -> FloatArray:
 
 
 def draw(
-    run_seed: int, key: str, kind: str, dist: tuple[float, float], replicates: npt.ArrayLike
+    run_seed: int, key: str, kind: str, dist: tuple[float, ...], replicates: npt.ArrayLike
 ) -> FloatArray:
     """Values of a random-draw axis at the given replicates (see the module docstring)."""
     r = np.array(replicates, dtype=np.uint64, ndmin=1)
@@ -104,12 +116,17 @@ def draw(
     kbase = mix64(top ^ np.uint64(key_hash(key)))[0]
     two_r = r * np.uint64(2)
     u1 = _unit(mix64(_counter(kbase, two_r + np.uint64(1))))
-    a, b = dist
     if kind == "uniform":
+        a, b = dist
         return a + (b - a) * u1
     if kind == "normal":
+        a, b = dist
         u2 = _unit(mix64(_counter(kbase, two_r + np.uint64(2))))
         return a + b * (np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2))
+    if kind in RANDOM_KINDS:
+        from mrsweep.design import ppf
+
+        return ppf(kind, dist, u1)
     raise ValueError(f"not a random-draw axis kind: {kind!r}")
 
 
@@ -118,15 +135,18 @@ class Axis:
     """One swept key of a case.
 
     Grid axes (``list``, ``linspace``, ``geomspace``) carry their ``values``;
-    random-draw axes carry ``dist`` = (a, b) for uniform or (mean, sd) for normal.
+    random-draw axes carry ``dist``, the distribution's parameters as written
+    ((a, b) for uniform, (mean, sd) for normal, ...), and, under ``[design]``,
+    ``design``: their value at every design row.
     ``declared`` is the form the config wrote (kept in ``Config.resolved``).
     """
 
     key: str
     kind: AxisKind
     values: FloatArray | None = None
-    dist: tuple[float, float] | None = None
+    dist: tuple[float, ...] | None = None
     declared: object = field(default=None, repr=False)
+    design: FloatArray | None = field(default=None, repr=False)
 
     @property
     def is_random(self) -> bool:
@@ -143,10 +163,16 @@ class Axis:
                 return f"list       n={len(v)}  [{shown}]"
             return f"{self.kind:<10} n={len(v)}  {v[0]:g} .. {v[-1]:g}"
         assert self.dist is not None
-        a, b = self.dist
+        where = "per design row" if self.design is not None else "per replicate"
         if self.kind == "uniform":
-            return f"uniform    U({a:g}, {b:g}) per replicate"
-        return f"normal     N(mean={a:g}, sd={b:g}) per replicate"
+            a, b = self.dist
+            return f"uniform    U({a:g}, {b:g}) {where}"
+        if self.kind == "normal":
+            a, b = self.dist
+            return f"normal     N(mean={a:g}, sd={b:g}) {where}"
+        from mrsweep.design import describe_distribution
+
+        return f"{describe_distribution(self.kind, self.dist)} {where}"
 
 
 @dataclass(eq=False)
@@ -168,6 +194,7 @@ class Case:
     first_id: int
     replications: int
     run_seed: int
+    n_design: int = 1  # rows of the run's [design] (1: none)
     grid_axes: list[Axis] = field(init=False, repr=False)
     random_axes: list[Axis] = field(init=False, repr=False)
     strides: list[int] = field(init=False, repr=False)
@@ -183,8 +210,8 @@ class Case:
             strides.append(n)
             n *= len(ax)
         self.strides = strides[::-1]
-        self.n_points = n
-        self.n_scenarios = n * self.replications
+        self.n_points = n * self.n_design
+        self.n_scenarios = self.n_points * self.replications
 
     def __repr__(self) -> str:
         return (
@@ -211,15 +238,18 @@ class Case:
         local = ids - self.first_id
         point_id = local // self.replications
         replicate = local % self.replications
+        grid_point = point_id // self.n_design
         columns: dict[str, FloatArray] = {}
         for ax in self.axes:
-            if ax.is_random:
+            if ax.design is not None:
+                columns[ax.key] = ax.design[point_id % self.n_design]
+            elif ax.is_random:
                 assert ax.dist is not None
                 columns[ax.key] = draw(self.run_seed, ax.key, ax.kind, ax.dist, replicate)
             else:
                 assert ax.values is not None
                 stride = self.strides[self.grid_axes.index(ax)]
-                columns[ax.key] = ax.values[(point_id // stride) % len(ax)]
+                columns[ax.key] = ax.values[(grid_point // stride) % len(ax)]
         return Chunk(
             ids=ids,
             case=self,
