@@ -472,8 +472,7 @@ def _parse_num_inner(spec: Num, raw: object, key: str, ctx: _Ctx, path: str) -> 
         if len(raw) != 1 or len(forms) != 1:
             raise ConfigError(
                 key,
-                f"an axis table must have exactly one of {', '.join(AXIS_FORMS)}, "
-                f"got {_show(raw)}",
+                f"an axis table must have exactly one of {', '.join(AXIS_FORMS)}, got {_show(raw)}",
             )
         form = forms[0]
         arg = raw[form]
@@ -517,9 +516,7 @@ def _grid(key: str, kind: str, vals: np.ndarray, declared: object) -> _Num:
     return _Num(key, float(vals[0]), float(vals.min()), float(vals.max()), declared, ax)
 
 
-def _random(
-    spec: Num, key: str, path: str, kind: str, dist: tuple[float, ...], ctx: _Ctx
-) -> _Num:
+def _random(spec: Num, key: str, path: str, kind: str, dist: tuple[float, ...], ctx: _Ctx) -> _Num:
     """A per-replicate draw, checked for every replicate at load time (under
     [design]: a design column, checked at every design row)."""
     declared = {kind: list(dist)}
