@@ -9,6 +9,7 @@ from mrsweep.config import Config, load_config
 from mrsweep.design import expand
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.runner import read_results, sweep
+from mrsweep.sensitivity import sensitivity
 from mrsweep.simulation import METRIC_NAMES, SimulationResult, simulate
 
 __all__ = [
@@ -21,6 +22,7 @@ __all__ = [
     "expand",
     "load_config",
     "read_results",
+    "sensitivity",
     "simulate",
     "sweep",
 ]

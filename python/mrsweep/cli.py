@@ -25,7 +25,7 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 #: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
-DELEGATED = ("report", "tune", "frf")
+DELEGATED = ("report", "tune", "frf", "sensitivity")
 DEFAULT_OBJECTIVE = "z2_abs_integral"
 
 
@@ -170,11 +170,18 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     f.add_argument("--points", type=int, metavar="N", help="number of frequencies")
     f.add_argument("-o", "--output", metavar="FILE", help="output file")
 
+    sa = sub.add_parser(
+        "sensitivity", help="Sobol' indices of a run of a Saltelli design", conflict_handler="resolve"
+    )
+    sa.add_argument("dir", metavar="DIR", help="output directory of mrsweep run")
+    sa.add_argument("--metric", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC")
+    sa.add_argument("-o", "--output", metavar="FILE.json", help="write the indices as JSON")
+
     if command in DELEGATED:
         mod = _optional_module(command)
         hook = getattr(mod, "add_arguments", None) if mod is not None else None
         if callable(hook):
-            hook({"report": rep, "tune": t, "frf": f}[command])
+            hook({"report": rep, "tune": t, "frf": f, "sensitivity": sa}[command])
     return p
 
 
