@@ -37,6 +37,16 @@ Groups and the ratio
     with several grid points is summarised at its best point (lowest median
     objective) — its other points are in ``summary.json`` and the heatmap.
 
+Confidence (``summary.json`` ``confidence`` per case, and the figures)
+    Per case, at its reported point, for each reported metric: the mean with
+    its Monte Carlo standard error, order-statistic intervals on the 5 % and
+    95 % quantiles, and the replications needed for a relative standard error
+    of ``precision`` (default 1 %, ``--precision``); per ratio, paired
+    bootstrap intervals on the median per-replicate ratio and on the ratio of
+    means (see :mod:`mrsweep.stats`). Intervals are 95 %. Under ``[design]``
+    a report point is a grid point: its samples are the design rows times the
+    replicates, paired across cases by (design row, replicate).
+
 Statistics are over the scenarios that finished "ok"; the diverged count is
 given alongside (a diverged scenario has no metrics).  Quantiles are numpy's
 default (linear interpolation), as pandas' ``quantile``.
@@ -56,12 +66,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mrsweep import stats
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.frf import analytic_transmissibility
 
 OBJECTIVE = "z2_abs_integral"
 STUDY_RATIOS = {"27.7x (2.94 / 0.1062)": 2.94 / 0.1062, "18x (the study's conclusion)": 18.0}
 QUANTILES = (0.05, 0.5, 0.95)
+#: Relative standard error the "replications needed" figure aims at.
+PRECISION = 0.01
 #: Frequencies of the harmonic sweep (Hz) and its length in periods.
 FRF_POINTS = 30
 FRF_RANGE = (1.0, 60.0)
@@ -144,6 +157,10 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], Any, pd.DataFrame]:
         warnings.simplefilter("ignore", MrsweepWarning)
         cfg = load_config(_restore_floats(manifest["config"]))
         df = read_results(run_dir)
+    if cfg.design is not None:  # a point is a grid point; its samples: design rows x replicates
+        n = cfg.design.n_rows
+        df["replicate"] = (df["point_id"] % n) * cfg.replications + df["replicate"]
+        df["point_id"] = df["point_id"] // n
     if manifest.get("config_hash") not in (None, cfg.hash):
         warnings.warn(
             f"{str(run_dir)!r}: the manifest's config hash differs from its config's "
@@ -244,12 +261,18 @@ def _by_replicate(frame: pd.DataFrame, metric: str) -> pd.Series:
     return ok.set_index("replicate")[metric]
 
 
-def _ratio(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> np.ndarray:
-    """Per replicate: reference / case, where both finished ok."""
+def _pairs(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """Reference and case values replicate by replicate, where both finished ok."""
     a = _by_replicate(ref, metric)
     b = _by_replicate(frame, metric)
     common = a.index.intersection(b.index)
-    r = a.loc[common].to_numpy(dtype=float) / b.loc[common].to_numpy(dtype=float)
+    return a.loc[common].to_numpy(dtype=float), b.loc[common].to_numpy(dtype=float)
+
+
+def _ratio(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> np.ndarray:
+    """Per replicate: reference / case, where both finished ok."""
+    a, b = _pairs(ref, frame, metric)
+    r = a / b
     return r[np.isfinite(r)]
 
 
@@ -267,8 +290,11 @@ def _point_stats(frame: pd.DataFrame, objective: str, info: CaseInfo) -> dict[st
     return out
 
 
-def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[str, Any]:
+def summarise(
+    cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE, precision: float = PRECISION
+) -> dict[str, Any]:
     """Everything ``summary.json`` holds (see the module docstring)."""
+    per_rep = cfg.design.n_rows if cfg.design is not None else 1
     infos = _case_infos(cfg)
     groups: dict[str, list[CaseInfo]] = {}
     for c in infos:
@@ -324,6 +350,21 @@ def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[st
             entry["ratio_vs_best_passive"] = (
                 _quantiles(_ratio(best_frame, frame, objective)) if best_frame is not None else None
             )
+            ok = frame["status"] == "ok"
+            entry["confidence"] = {
+                m: stats.confidence(
+                    frame.loc[ok, m].to_numpy(), precision, samples_per_replication=per_rep
+                )
+                for m in dict.fromkeys([OBJECTIVE, "z2_peak", objective])
+            }
+            for label, other, of in (
+                ("reference", ref_frame, ref),
+                ("best_passive", best_frame, best_passive),
+            ):
+                if other is not None and of is not None and of.name != c.name:
+                    entry[f"ratio_vs_{label}_ci"] = stats.paired_ratio(
+                        *_pairs(other, frame, objective)
+                    )
             if len(points) > 1:
                 entry["grid"] = points
             cases.append(entry)
@@ -332,6 +373,9 @@ def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[st
         "config_hash": cfg.hash,
         "objective": objective,
         "replications": cfg.replications,
+        "design_rows": per_rep if cfg.design is not None else None,
+        "precision": precision,
+        "confidence_level": stats.CONFIDENCE,
         "scenarios": len(df),
         "diverged": int((df["status"] != "ok").sum()),
         "study": {
@@ -407,6 +451,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
                 f"{_band(c['ratio_vs_reference'])} | {_band(c['ratio_vs_best_passive'])} |"
             )
         lines.append("")
+        lines += _confidence_table(rows, obj, summary.get("precision", PRECISION), ref)
         if obj != OBJECTIVE:
             lines += [f"`{obj}`: " + "; ".join(f"{c['name']} {_band(c[obj])}" for c in rows), ""]
     notes = []
@@ -431,6 +476,44 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             lines += [f"![{f}]({f})" for f in files]
             lines.append("")
     path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def _interval(q: dict[str, Any]) -> str:
+    lo = "–" if q.get("lo") is None else _fmt(q["lo"])
+    hi = "–" if q.get("hi") is None else _fmt(q["hi"])
+    return f"{_fmt(q['value'])} [{lo}, {hi}]"
+
+
+def _confidence_table(
+    rows: list[dict[str, Any]], obj: str, precision: float, ref: Any
+) -> list[str]:
+    """How sure: mean ± SE, quantile intervals, replications for the precision, ratio CI."""
+    out = [
+        (
+            f"How sure (`{obj}`, 95 % intervals): mean ± Monte Carlo standard error; "
+            "5 % and 95 % quantiles with order-statistic intervals (– : too few samples for "
+            f"that bound); replications for a {precision * 100:g} % relative standard error; "
+            f"paired bootstrap interval on the ratio of means `{ref}` / case."
+        ),
+        "",
+        f"| case | mean ± SE | 5 % | 95 % | replications for {precision * 100:g} % | ratio of means |",
+        "|---|---|---|---|---:|---|",
+    ]
+    for c in rows:
+        q = c.get("confidence", {}).get(obj)
+        if not q:
+            continue
+        rel = f" ({q['rel_se'] * 100:.2g} %)" if math.isfinite(q["rel_se"]) else ""
+        need = q["replications_needed"]
+        r = c.get("ratio_vs_reference_ci")
+        ratio = "–"
+        if r and math.isfinite(r["ratio_of_means"]["value"]):
+            ratio = _interval(r["ratio_of_means"])
+        out.append(
+            f"| `{c['name']}` | {_fmt(q['mean'])} ± {_fmt(q['se'])}{rel} | {_interval(q['p05'])} | "
+            f"{_interval(q['p95'])} | {'–' if need is None else need} | {ratio} |"
+        )
+    return out + [""]
 
 
 # ---------------------------------------------------------------- figures
@@ -555,6 +638,11 @@ def _distributions(
             continue
         fig, ax = plt.subplots(figsize=(8, 0.45 * len(data) + 1.5), constrained_layout=True)
         ax.boxplot(data, vert=False, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
+        _draw_confidence(
+            ax,
+            [c for c in rows if c["name"] + ("*" if c["idealised"] else "") in labels],
+            objective,
+        )
         ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=8)
         ax.set_xscale("log")
         ax.invert_yaxis()
@@ -580,6 +668,19 @@ def _distributions(
         if rdata:
             fig, ax = plt.subplots(figsize=(8, 0.45 * len(rdata) + 1.8), constrained_layout=True)
             ax.boxplot(rdata, vert=False, whis=(5, 95), showfliers=False)
+            for i, c in enumerate(
+                c for c in rows if c["name"] + ("*" if c["idealised"] else "") in rlabels
+            ):
+                ci = (c.get("ratio_vs_reference_ci") or {}).get("median_ratio")
+                if ci and math.isfinite(ci["lo"]):
+                    ax.plot(
+                        [ci["lo"], ci["hi"]],
+                        [i + 1.3] * 2,
+                        color="C2",
+                        lw=3,
+                        solid_capstyle="butt",
+                        label="95 % CI of the median ratio" if i == 0 else None,
+                    )
             ax.set_yticks(range(1, len(rlabels) + 1), rlabels, fontsize=8)
             ax.set_xscale("log")
             ax.invert_yaxis()
@@ -599,6 +700,26 @@ def _distributions(
                 name
             )
     return files
+
+
+def _draw_confidence(ax: Any, rows: list[dict[str, Any]], objective: str) -> None:
+    """Over a box plot (row i at y = i + 1): the mean ± 1.96 SE, and the 95 %
+    order-statistic intervals of the 5 % and 95 % quantiles."""
+    for i, c in enumerate(rows):
+        q = c.get("confidence", {}).get(objective)
+        if not q or not math.isfinite(q["mean"]):
+            continue
+        y = i + 1.3
+        half = 1.96 * q["se"] if math.isfinite(q["se"]) else 0.0
+        ax.errorbar(q["mean"], y, xerr=half, fmt="D", color="C3", ms=4, capsize=3,
+                    label="mean ± 1.96 SE" if i == 0 else None)  # fmt: skip
+        for key in ("p05", "p95"):
+            lo, hi = q[key]["lo"], q[key]["hi"]
+            if lo is not None and hi is not None:
+                ax.plot([lo, hi], [y, y], color="C2", lw=3, solid_capstyle="butt",
+                        label="95 % CI of the 5 %, 95 % quantiles" if i == 0 and key == "p05" else None)  # fmt: skip
+    if rows:
+        ax.legend(loc="lower right", fontsize=7)
 
 
 def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str, list[str]]:
@@ -834,6 +955,7 @@ def make_report(
     frf: bool = True,
     frf_points: int = FRF_POINTS,
     frf_range: tuple[float, float] = FRF_RANGE,
+    precision: float = PRECISION,
 ) -> Path:
     """Write the report of the run in ``run_dir`` to ``out_dir`` (default
     ``run_dir/report``) and return ``out_dir``. ``frf_points`` frequencies in
@@ -844,11 +966,13 @@ def make_report(
         raise ConfigError(
             "--objective", f"must be one of {', '.join(_core.METRIC_NAMES)}, got {objective!r}"
         )
+    if not (isinstance(precision, float | int) and 0 < precision < 1):
+        raise ConfigError("--precision", f"must be in (0, 1), got {precision!r}")
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
     manifest, cfg, df = _load(run_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarise(cfg, df, objective)
+    summary = summarise(cfg, df, objective, precision)
     summary["run_status"] = manifest.get("status")
     figs: dict[str, list[str]] = {}
     if figures:
@@ -880,6 +1004,10 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument(
         "--no-frf", action="store_true", help="skip the harmonic sweep (transmissibility)"
     )
+    parser.add_argument(
+        "--precision", type=float, default=PRECISION, metavar="REL",
+        help="relative standard error the 'replications needed' aims at (default 0.01)",
+    )  # fmt: skip
 
 
 def main(args: Any) -> int:
@@ -888,6 +1016,7 @@ def main(args: Any) -> int:
         getattr(args, "output", None),
         objective=getattr(args, "objective", None) or OBJECTIVE,
         frf=not getattr(args, "no_frf", False),
+        precision=getattr(args, "precision", PRECISION),
     )
     print(f"report: {out / 'summary.md'}")
     return 0
