@@ -122,6 +122,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     mx.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(
+        "--until",
+        metavar="METRIC:REL",
+        help="add replications until every case mean of METRIC has relative SE <= REL",
+    )
+    r.add_argument(
+        "--max-replications", type=int, metavar="N", help="cap of --until (default 1000)"
+    )
+    r.add_argument(
         "--objective",
         choices=metrics,
         default=DEFAULT_OBJECTIVE,
@@ -220,13 +228,26 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from mrsweep.config import load_config
+    from mrsweep.errors import ConfigError
     from mrsweep.output import format_summary, summarize
     from mrsweep.runner import ChunkError, sweep
 
     cfg = load_config(args.config)
     root = Path(args.output) if args.output is not None else Path(cfg.output)
+    run: Callable[..., Path] = sweep
+    if args.until is not None:  # adaptive stopping (mrsweep.adaptive)
+        from functools import partial
+
+        from mrsweep.adaptive import parse_until, run_until
+
+        metric, rel = parse_until(args.until)
+        log = partial(print, file=sys.stderr, flush=True)
+        cap = args.max_replications
+        run = partial(run_until, metric=metric, rel=rel, max_replications=cap, log=log)
+    elif args.max_replications is not None:
+        raise ConfigError("--max-replications", "needs --until METRIC:REL")
     try:
-        out = sweep(
+        out = run(
             cfg,
             output=root,
             jobs=args.jobs,
