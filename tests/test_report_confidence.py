@@ -116,3 +116,20 @@ def test_bad_precision_is_a_usage_error(tmp_path, capsys):
     )
     assert cli_main(["report", str(out), "--precision", "0", "--no-frf"]) == 2
     assert "--precision" in capsys.readouterr().err
+
+
+def test_saltelli_run_pools_only_the_a_and_b_rows(tmp_path):
+    cfg = json.loads(json.dumps(CONFIG))
+    cfg["run"]["replications"] = 2
+    cfg["plant"]["m2"] = {"uniform": [450.0, 550.0]}
+    cfg["design"] = {"method": "saltelli", "n": 4}  # d = 1: rows A, AB, B per base sample
+    out = sweep(cfg, output=tmp_path / "run", jobs=1, progress=False)
+    rep = make_report(out, tmp_path / "rep", frf=False, figures=False)
+    s = json.loads((rep / "summary.json").read_text())
+    assert s["scenarios"] == 2 * 4 * 3 * 2 and s["design_rows"] == 8
+    df = read_results(out)
+    for c in s["cases"]:
+        q = c["confidence"]["z2_abs_integral"]
+        sub = df[(df["case"] == c["name"]) & (df["point_id"] % 3 != 1)]  # not the AB rows
+        assert q["n"] == 16
+        assert q["mean"] == pytest.approx(sub["z2_abs_integral"].mean(), rel=1e-12)

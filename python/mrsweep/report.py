@@ -45,7 +45,8 @@ Confidence (``summary.json`` ``confidence`` per case, and the figures)
     bootstrap intervals on the median per-replicate ratio and on the ratio of
     means (see :mod:`mrsweep.stats`). Intervals are 95 %. Under ``[design]``
     a report point is a grid point: its samples are the design rows times the
-    replicates, paired across cases by (design row, replicate).
+    replicates, paired across cases by (design row, replicate); of a Saltelli
+    design only its A and B rows (independent draws; the others repeat them).
 
 Statistics are over the scenarios that finished "ok"; the diverged count is
 given alongside (a diverged scenario has no metrics).  Quantiles are numpy's
@@ -159,7 +160,14 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], Any, pd.DataFrame]:
         df = read_results(run_dir)
     if cfg.design is not None:  # a point is a grid point; its samples: design rows x replicates
         n = cfg.design.n_rows
-        df["replicate"] = (df["point_id"] % n) * cfg.replications + df["replicate"]
+        row = df["point_id"] % n
+        if cfg.design.method == "saltelli":  # the A and B rows only: independent draws
+            d2 = len(cfg.design.keys) + 2
+            keep = (row % d2 == 0) | (row % d2 == d2 - 1)
+            counts = {"scenarios": len(df), "diverged": int((df["status"] != "ok").sum())}
+            df, row = df[keep].reset_index(drop=True), row[keep].reset_index(drop=True)
+            df.attrs.update(counts)  # the whole run's, for the summary
+        df["replicate"] = row * cfg.replications + df["replicate"]
         df["point_id"] = df["point_id"] // n
     if manifest.get("config_hash") not in (None, cfg.hash):
         warnings.warn(
@@ -223,6 +231,14 @@ def _case_infos(cfg: Any) -> list[CaseInfo]:
             )
         )
     return infos
+
+
+def _design_samples(cfg: Any) -> int:
+    """Design rows a report point pools (a Saltelli design: its A and B rows)."""
+    d = cfg.design
+    if d is None:
+        return 1
+    return 2 * d.n if d.method == "saltelli" else d.n_rows
 
 
 def _reference(infos: list[CaseInfo]) -> CaseInfo | None:
@@ -294,7 +310,7 @@ def summarise(
     cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE, precision: float = PRECISION
 ) -> dict[str, Any]:
     """Everything ``summary.json`` holds (see the module docstring)."""
-    per_rep = cfg.design.n_rows if cfg.design is not None else 1
+    per_rep = _design_samples(cfg)
     infos = _case_infos(cfg)
     groups: dict[str, list[CaseInfo]] = {}
     for c in infos:
@@ -373,11 +389,11 @@ def summarise(
         "config_hash": cfg.hash,
         "objective": objective,
         "replications": cfg.replications,
-        "design_rows": per_rep if cfg.design is not None else None,
+        "design_rows": per_rep if cfg.design is not None else None,  # used per point
         "precision": precision,
         "confidence_level": stats.CONFIDENCE,
-        "scenarios": len(df),
-        "diverged": int((df["status"] != "ok").sum()),
+        "scenarios": df.attrs.get("scenarios", len(df)),
+        "diverged": df.attrs.get("diverged", int((df["status"] != "ok").sum())),
         "study": {
             "passive": 2.94,
             "controlled": 0.1062,
@@ -492,8 +508,8 @@ def _confidence_table(
         (
             f"How sure (`{obj}`, 95 % intervals): mean ± Monte Carlo standard error; "
             "5 % and 95 % quantiles with order-statistic intervals (– : too few samples for "
-            f"that bound); replications for a {precision * 100:g} % relative standard error; "
-            f"paired bootstrap interval on the ratio of means `{ref}` / case."
+            f"that bound); replications for a {precision * 100:g} % relative standard error"
+            + (f"; paired bootstrap interval on the ratio of means `{ref}` / case." if ref else ".")
         ),
         "",
         f"| case | mean ± SE | 5 % | 95 % | replications for {precision * 100:g} % | ratio of means |",
