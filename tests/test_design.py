@@ -306,3 +306,15 @@ def test_validate_prints_the_design(capsys):
     text = mrsweep.load_config(top).describe()
     assert "design: saltelli, 24 rows (n = 8 base samples x (d + 2))" in text
     assert "per design row" in text
+
+
+def test_core_rules_are_checked_at_the_design_extremes():
+    # n*h < 2 for the PID's derivative filter is a rule only the core knows: a design
+    # column reaching n = 3e4 at dt = 1e-4 is refused before anything runs.
+    top = config({"method": "sobol", "n": 8})
+    top["controller"] = {"law": "pid", "kp": 1e4, "n": {"uniform": [100.0, 3e4]}}
+    with pytest.raises(ConfigError) as e:
+        mrsweep.load_config(top)
+    assert "controller.n" in e.value.key
+    top["controller"]["n"] = {"uniform": [100.0, 1e4]}
+    assert mrsweep.load_config(top).design.n_rows == 8

@@ -1415,7 +1415,7 @@ def load_config(path_or_dict: str | os.PathLike[str] | Mapping[str, Any] | Confi
 
 def _core_check(cfg: Config) -> None:
     """Let the Rust core build each case at its base point and at every grid
-    axis's extremes: rules only the core knows (a Bouc–Wen dt needing too
+    (or design) axis's extremes: rules only the core knows (a Bouc–Wen dt needing too
     many sub-steps, the derivative filter's n·h < 2, ...) become config
     errors before anything is written."""
     from mrsweep import _core
@@ -1423,9 +1423,10 @@ def _core_check(cfg: Config) -> None:
     for case in cfg.cases:
         corners = [dict(case.params)]
         for axis in case.axes:
-            if axis.values is None or len(axis.values) == 0:
+            vals = axis.values if axis.values is not None else axis.design  # grid or design
+            if vals is None or len(vals) == 0:
                 continue
-            for v in (float(np.min(axis.values)), float(np.max(axis.values))):
+            for v in (float(np.min(vals)), float(np.max(vals))):
                 corners.append({**case.params, axis.key: v})
         for params in corners:
             try:
