@@ -190,3 +190,26 @@ def test_cli_sensitivity_refuses_a_run_without_a_saltelli_design(tmp_path, capsy
     out = sweep(path, output=tmp_path / "run", progress=False)
     assert main(["sensitivity", str(out)]) == 2
     assert "not a run of a Saltelli design" in capsys.readouterr().err
+
+
+def test_readme_snippet_runs(tmp_path, monkeypatch):
+    """The README's sensitivity snippet runs as written against a shortened example."""
+    import re
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "examples" / "sensitivity.toml").read_text()
+    cfg = tomllib.loads(text)
+    assert cfg["design"] == {"method": "saltelli", "n": 256, "scramble": True}
+    short = text.replace("n = 256", "n = 8").replace("t_end = 5.0", "t_end = 0.2")
+    (tmp_path / "examples").mkdir()
+    (tmp_path / "examples" / "sensitivity.toml").write_text(short)
+    monkeypatch.chdir(tmp_path)
+    sweep("examples/sensitivity.toml", progress=False)
+    readme = (root / "README.md").read_text()
+    sec = readme.split("## Sensitivity and confidence", 1)[1].split("\n## ", 1)[0]
+    (block,) = re.findall(r"```python\n(.*?)```", sec, flags=re.DOTALL)
+    ns: dict = {}
+    exec(compile(block, "README.md", "exec"), ns)  # noqa: S102 - the guide's own code
+    assert ns["res"].n_base == 8 and len(ns["res"].indices) == 8

@@ -116,11 +116,11 @@ def precision_of(root: Path, cfg: Config, metric: str, rel: float) -> dict[str, 
 
     df = read_results(root, columns=["case", "point_id", "status", metric])
     n_design = cfg.design.n_rows if cfg.design is not None else 1
-    df = df[df["status"] == "ok"]
     worst: dict[str, Any] = {"rel_se": -1.0, "case": None, "grid_point": None, "needed": 0}
     groups = df.groupby([df["case"].astype(str), df["point_id"] // n_design], sort=True)
     for (case, g), frame in groups:
-        y = frame[metric].to_numpy(dtype=np.float64)
+        # The scenarios that finished ok (a group with none has no mean: rel SE inf).
+        y = frame.loc[frame["status"] == "ok", metric].to_numpy(dtype=np.float64)
         s = stats.mean_se(y)
         r = s["rel_se"] if math.isfinite(s["rel_se"]) else math.inf
         need = stats.replications_needed(y, rel)
@@ -128,8 +128,6 @@ def precision_of(root: Path, cfg: Config, metric: str, rel: float) -> dict[str, 
         if r > worst["rel_se"]:
             worst.update(rel_se=r, case=case, grid_point=int(g))
         worst["needed"] = max(worst["needed"], need_r)
-    if worst["case"] is None:  # nothing finished ok: no mean to be sure of
-        worst.update(rel_se=math.inf, needed=math.inf)
     return worst
 
 

@@ -164,8 +164,10 @@ def sensitivity(
     seed: int = SEED,
 ) -> SensitivityResult:
     """First-order and total Sobol' indices of ``output`` with bootstrap intervals
-    (see the module doc). ``df``: rows in the Saltelli layout; a ``status``
-    column, if present, marks rows that are not "ok" as diverged."""
+    (see the module doc). ``df``: rows in the Saltelli layout, ``inputs`` in any
+    order; a ``status`` column, if present, marks rows that are not "ok" as
+    diverged; a ``diverged_fraction`` column, if present (rows that average
+    replicates), is the divergence output instead of the 0/1 indicator."""
     inputs = list(inputs)
     for k in [*inputs, output]:
         if k not in df.columns:
