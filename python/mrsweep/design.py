@@ -153,19 +153,14 @@ def ppf(kind: str, dist: Sequence[float], u: npt.ArrayLike) -> FloatArray:
 
 
 def describe_distribution(kind: str, dist: Sequence[float]) -> str:
-    p = ", ".join(f"{x:g}" for x in dist)
+    """``validate``'s line for a lognormal, truncnormal or triangular axis."""
     names = {
-        "uniform": "U",
-        "normal": "N",
         "lognormal": "LogN(median, sigma)",
         "truncnormal": "TruncN(mean, sd, low, high)",
         "triangular": "Tri(low, mode, high)",
     }
-    return (
-        f"{kind:<10} {names[kind]}({p})"
-        if kind in ("uniform", "normal")
-        else (f"{kind:<10} {names[kind]} = ({p})")
-    )
+    p = ", ".join(f"{x:g}" for x in dist)
+    return f"{kind:<10} {names.get(kind, kind)} = ({p})"
 
 
 # ---------------------------------------------------------------- the design
@@ -186,11 +181,6 @@ class Design:
     @property
     def n_rows(self) -> int:
         return int(self.unit.shape[0])
-
-    @property
-    def n_base(self) -> int:
-        """Base samples of a Saltelli design (rows / (d + 2)); ``n`` otherwise."""
-        return self.n
 
     def column(self, key: str) -> FloatArray:
         return self.unit[:, self.keys.index(key)]
