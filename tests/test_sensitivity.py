@@ -157,7 +157,10 @@ def test_cli_sensitivity_on_a_run(tmp_path, capsys):
     path.write_text(SMALL.format(n=32))
     out = sweep(path, output=tmp_path / "run", progress=False)
     js = tmp_path / "idx.json"
-    assert main(["sensitivity", str(out), "--metric", "z2_rms", "-o", str(js)]) == 0
+    png = tmp_path / "idx.png"
+    args = ["sensitivity", str(out), "--metric", "z2_rms", "-o", str(js), "--plot", str(png)]
+    assert main(args) == 0
+    assert png.stat().st_size > 10_000
     text = capsys.readouterr().out
     assert "case 'passive'" in text and "controller.c_sky = 30000" in text
     res = json.loads(js.read_text())
@@ -190,6 +193,8 @@ def test_cli_sensitivity_refuses_a_run_without_a_saltelli_design(tmp_path, capsy
     out = sweep(path, output=tmp_path / "run", progress=False)
     assert main(["sensitivity", str(out)]) == 2
     assert "not a run of a Saltelli design" in capsys.readouterr().err
+    assert main(["sensitivity", str(out), "--plot", "x.txt"]) == 2
+    assert "--plot: must be a .png" in capsys.readouterr().err
 
 
 def test_readme_snippet_runs(tmp_path, monkeypatch):

@@ -341,9 +341,41 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument(
         "--confidence", type=float, default=CONFIDENCE, help="confidence level (default 0.95)"
     )
+    parser.add_argument("--plot", metavar="FILE.png", help="bar chart of S1 and ST per case")
+
+
+def plot_indices(results: Sequence[SensitivityResult], path: Path) -> None:
+    """One panel per result: S1 and ST per input with their intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(
+        1, len(results), figsize=(4.5 * len(results), 0.4 * len(results[0].inputs) + 1.8),
+        sharey=True, constrained_layout=True, squeeze=False,
+    )  # fmt: skip
+    for ax, r in zip(axes[0], results):
+        t = r.indices.iloc[::-1]
+        y = np.arange(len(t))
+        for off, k, label in ((0.2, "S1", "first order S1"), (-0.2, "ST", "total ST")):
+            err = np.vstack([t[k] - t[f"{k}_lo"], t[f"{k}_hi"] - t[k]])
+            ax.barh(y + off, t[k], height=0.38, xerr=err, capsize=2, label=label)
+        ax.set_yticks(y, list(t.index), fontsize=8)
+        where = ", ".join(f"{k.split('.')[-1]} = {v:g}" for k, v in r.meta.get("swept", {}).items())
+        ax.set_title(f"{r.meta.get('case', '')} {where}".strip(), fontsize=9)
+        ax.set_xlabel(f"Sobol' index of {r.output} ({r.confidence * 100:g} % CI)")
+        ax.set_xlim(left=min(0.0, ax.get_xlim()[0]))
+        ax.grid(True, axis="x", alpha=0.3)
+    axes[0][0].legend(loc="lower right", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(args: Any) -> int:
+    plot = getattr(args, "plot", None)
+    if plot is not None and Path(plot).suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise ConfigError("--plot", f"must be a .png (or .pdf, .svg) file, got {Path(plot).name!r}")
     results = run_sensitivity(
         args.dir, args.metric, case=args.case, confidence=getattr(args, "confidence", CONFIDENCE)
     )
@@ -355,4 +387,7 @@ def main(args: Any) -> int:
         path = Path(args.output)
         path.write_text(json.dumps([r.to_dict() for r in results], indent=2), encoding="utf-8")
         print(f"indices: {path}")
+    if plot is not None and results:
+        plot_indices(results, Path(plot))
+        print(f"plot: {plot}")
     return 0
