@@ -25,7 +25,7 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 #: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
-DELEGATED = ("report", "tune", "frf")
+DELEGATED = ("report", "tune", "frf", "sensitivity")
 DEFAULT_OBJECTIVE = "z2_abs_integral"
 
 
@@ -122,6 +122,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     mx.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(
+        "--until",
+        metavar="METRIC:REL",
+        help="add replications until every case mean of METRIC has relative SE <= REL",
+    )
+    r.add_argument(
+        "--max-replications", type=int, metavar="N", help="cap of --until (default 1000)"
+    )
+    r.add_argument(
         "--objective",
         choices=metrics,
         default=DEFAULT_OBJECTIVE,
@@ -170,11 +178,18 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     f.add_argument("--points", type=int, metavar="N", help="number of frequencies")
     f.add_argument("-o", "--output", metavar="FILE", help="output file")
 
+    sa = sub.add_parser(
+        "sensitivity", help="Sobol' indices of a run of a Saltelli design", conflict_handler="resolve"
+    )
+    sa.add_argument("dir", metavar="DIR", help="output directory of mrsweep run")
+    sa.add_argument("--metric", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC")
+    sa.add_argument("-o", "--output", metavar="FILE.json", help="write the indices as JSON")
+
     if command in DELEGATED:
         mod = _optional_module(command)
         hook = getattr(mod, "add_arguments", None) if mod is not None else None
         if callable(hook):
-            hook({"report": rep, "tune": t, "frf": f}[command])
+            hook({"report": rep, "tune": t, "frf": f, "sensitivity": sa}[command])
     return p
 
 
@@ -213,13 +228,26 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from mrsweep.config import load_config
+    from mrsweep.errors import ConfigError
     from mrsweep.output import format_summary, summarize
     from mrsweep.runner import ChunkError, sweep
 
     cfg = load_config(args.config)
     root = Path(args.output) if args.output is not None else Path(cfg.output)
+    run: Callable[..., Path] = sweep
+    if args.until is not None:  # adaptive stopping (mrsweep.adaptive)
+        from functools import partial
+
+        from mrsweep.adaptive import parse_until, run_until
+
+        metric, rel = parse_until(args.until)
+        log = partial(print, file=sys.stderr, flush=True)
+        cap = args.max_replications
+        run = partial(run_until, metric=metric, rel=rel, max_replications=cap, log=log)
+    elif args.max_replications is not None:
+        raise ConfigError("--max-replications", "needs --until METRIC:REL")
     try:
-        out = sweep(
+        out = run(
             cfg,
             output=root,
             jobs=args.jobs,
