@@ -134,26 +134,36 @@ impl Scenario {
 
     /// Runs the scenario; `trace_every` = 0 records no trace.
     pub fn run(&mut self, trace_every: usize) -> SimResult {
+        let trace = (trace_every > 0).then(Trace::default);
+        self.run_with(trace_every, trace)
+    }
+
+    /// Runs the scenario, recording into `trace` (allocated by the caller).
+    pub fn run_into(&mut self, trace_every: usize, trace: Trace) -> SimResult {
+        self.run_with(trace_every.max(1), Some(trace))
+    }
+
+    fn run_with(&mut self, trace_every: usize, trace: Option<Trace>) -> SimResult {
         // Hardware FMA where the CPU has it; elsewhere mul_add is libm's
         // exactly rounded fma: slower, the same bits.
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("fma") {
                 // SAFETY: the CPU supports FMA, checked just above.
-                return unsafe { self.run_fma(trace_every) };
+                return unsafe { self.run_fma(trace_every, trace) };
             }
         }
-        self.run_impl(trace_every)
+        self.run_impl(trace_every, trace)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "fma")]
-    unsafe fn run_fma(&mut self, trace_every: usize) -> SimResult {
-        self.run_impl(trace_every)
+    unsafe fn run_fma(&mut self, trace_every: usize, trace: Option<Trace>) -> SimResult {
+        self.run_impl(trace_every, trace)
     }
 
     #[inline(always)]
-    fn run_impl(&mut self, trace_every: usize) -> SimResult {
+    fn run_impl(&mut self, trace_every: usize, mut trace: Option<Trace>) -> SimResult {
         let dt = self.dt;
         let n = self.n_steps;
         let subs = self.substeps;
@@ -167,7 +177,6 @@ impl Scenario {
         let mut scratch = State::zeros();
         let mut rk = Rk4::new();
         let mut metrics = Metrics::new();
-        let mut trace = (trace_every > 0).then(Trace::default);
         let needs_a2 = self.controller.needs_acceleration();
         let first_metric_step = ((self.t_start_metrics / dt) * (1.0 - 1e-12))
             .ceil()
@@ -287,7 +296,93 @@ impl Scenario {
     }
 }
 
-/// Builds and runs one scenario.
+/// Largest trace `simulate` allocates (bytes): 12 float64 columns. A longer
+/// trace is a config error that suggests a decimation (README "simulate").
+pub const MAX_TRACE_BYTES: u64 = 2 << 30;
+
+impl Trace {
+    /// Rows of a trace of `n_steps` steps kept every `every` (t = 0 included).
+    pub fn rows(n_steps: usize, every: usize) -> u64 {
+        n_steps as u64 / every.max(1) as u64 + 1
+    }
+
+    /// An empty trace with room for `rows` rows, or a config error (never an
+    /// allocation abort) when they exceed `MAX_TRACE_BYTES` or the memory.
+    pub fn with_rows(rows: u64, n_steps: usize, every: usize) -> Result<Trace> {
+        let bytes = rows.saturating_mul(8 * Self::COLUMNS.len() as u64);
+        let advice = |what: &str| {
+            let k = (bytes / MAX_TRACE_BYTES + 1).max(every as u64 + 1);
+            Error::config(
+                "every",
+                format!(
+                    "the trace of {} steps kept every {every} would take {:.3} GB ({rows} rows \
+                     x 12 float64 columns), {what}; keep one step in {k} (--every {k}) \
+                     or shorten run.t_end",
+                    n_steps,
+                    bytes as f64 / 1e9
+                ),
+            )
+        };
+        if bytes > MAX_TRACE_BYTES {
+            return Err(advice(&format!(
+                "more than the limit of {:.3} GB",
+                MAX_TRACE_BYTES as f64 / 1e9
+            )));
+        }
+        let mut tr = Trace::default();
+        let n = rows as usize;
+        for col in [
+            &mut tr.t,
+            &mut tr.z0,
+            &mut tr.v0,
+            &mut tr.z1,
+            &mut tr.v1,
+            &mut tr.z2,
+            &mut tr.v2,
+            &mut tr.a2,
+            &mut tr.cmd,
+            &mut tr.beta2,
+            &mut tr.damper_force,
+            &mut tr.f2,
+        ] {
+            col.try_reserve_exact(n)
+                .map_err(|_| advice("more memory than is available"))?;
+        }
+        Ok(tr)
+    }
+}
+
+/// Builds and runs one scenario. The trace is allocated up front (its size is
+/// known), so a trace too large for the memory is an error, not an abort.
 pub fn simulate(p: &Params, seed: u64, trace_every: usize) -> Result<SimResult> {
-    Ok(Scenario::from_params(p, seed)?.run(trace_every))
+    let mut s = Scenario::from_params(p, seed)?;
+    if trace_every == 0 {
+        return Ok(s.run(0));
+    }
+    let rows = Trace::rows(s.n_steps, trace_every);
+    let trace = Trace::with_rows(rows, s.n_steps, trace_every)?;
+    Ok(s.run_into(trace_every, trace))
+}
+
+#[cfg(test)]
+mod trace_limit_tests {
+    use super::*;
+
+    #[test]
+    fn a_trace_past_the_limit_is_a_config_error_naming_every() {
+        let rows = Trace::rows(1_000_000_000, 1);
+        assert_eq!(rows, 1_000_000_001);
+        let e = Trace::with_rows(rows, 1_000_000_000, 1).unwrap_err();
+        assert_eq!(e.key(), "every");
+        let text = e.to_string();
+        // 96 GB over a 2.147 GB limit: the advice is every 45th step at least.
+        assert!(text.contains("--every 45"), "{text}");
+    }
+
+    #[test]
+    fn a_trace_under_the_limit_is_reserved_whole() {
+        let tr = Trace::with_rows(Trace::rows(999, 10), 999, 10).unwrap();
+        assert_eq!(Trace::rows(999, 10), 100);
+        assert!(tr.f2.capacity() >= 100 && tr.t.is_empty());
+    }
 }

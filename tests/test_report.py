@@ -178,13 +178,14 @@ def test_summary_md_numbers_equal_the_parquet_table(run):
         ok = sub[sub.status == "ok"]
         assert [int(x) for x in cells[3:6]] == [len(sub), len(ok), int((sub.status != "ok").sum())]
         for cell, series in (
-            (cells[6], ok["z2_abs_integral"]),
-            (cells[7], ok["z2_peak"]),
+            (cells[6], ok["z2_abs_integral"] * 1e3),  # summary.md in mm·s and mm
+            (cells[7], ok["z2_peak"] * 1e3),
             (cells[8], ratio(df, REFERENCE[name], name)),
         ):
             np.testing.assert_allclose(band(cell), q(series), rtol=5e-4)
     assert "idealised" in rows["pid-ideal-actuator"][2]
-    assert "27.7x" in (rep / "summary.md").read_text()
+    # The study's headline (2.94 -> 0.1062, 27.7x) belongs to examples/paper.toml only.
+    assert "27.7x" not in (rep / "summary.md").read_text()
 
 
 def test_time_history_replays_the_reported_scenario(run):

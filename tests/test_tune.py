@@ -91,7 +91,7 @@ def test_cli_writes_toml_with_objective_and_hash(tmp_path, capsys):
     )
     out = tmp_path / "best.toml"
     args = argparse.Namespace(
-        config=str(path), objective="z2_rms", budget=6, output=str(out), no_progress=True, jobs=1
+        config=str(path), objective="z2_rms", budget=8, output=str(out), no_progress=True, jobs=1
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

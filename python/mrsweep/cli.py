@@ -2,9 +2,10 @@
 
 Exit codes: 0 success; 2 a bad config or bad usage (one line
 ``mrsweep: error: <key>: <rule>`` on stderr, no traceback, nothing written);
-1 a failure while running (finished chunks are kept, the manifest says
-"failed"); 130 interrupted (Ctrl-C / SIGINT; finished chunks are kept, the
-manifest says "interrupted", ``--resume`` continues).
+1 a failure while running, an OS error included (one line; finished chunks are
+kept, the manifest says "failed"); 128 + the signal number when interrupted:
+130 for Ctrl-C / SIGINT, 143 for SIGTERM, 129 for SIGHUP (finished chunks are
+kept, the manifest says "interrupted", ``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -12,7 +13,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
+import signal
 import sys
+import threading
 import traceback
 import warnings
 from collections.abc import Callable, Iterator, Sequence
@@ -23,6 +27,43 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+#: Signals handled like Ctrl-C (exit 128 + the signal number).
+STOP_SIGNALS = tuple(
+    getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)
+)
+
+
+def interrupted_code(exc: BaseException) -> int:
+    return 128 + int(getattr(exc, "signum", signal.SIGINT))
+
+
+@contextlib.contextmanager
+def stop_signals_as_interrupts() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP raise :class:`~mrsweep.errors.Interrupted` in
+    the main thread, once: a second signal while the first is being handled
+    (finished chunks saved, workers stopped) is noted and otherwise ignored, so
+    the clean-up is not cut short into tracebacks."""
+    from mrsweep.errors import Interrupted
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    hit: list[int] = []
+
+    def handler(signum: int, frame: Any) -> None:
+        if hit:
+            with contextlib.suppress(Exception):
+                os.write(2, b"mrsweep: still stopping (saving what is finished)...\n")
+            return
+        hit.append(signum)
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 #: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
 DELEGATED = ("report", "tune", "frf")
@@ -134,6 +175,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     v.add_argument("config", metavar="CONFIG")
 
+    ver = sub.add_parser(
+        "verify", help="check a finished output directory: content hashes, checksums, ids"
+    )
+    ver.add_argument("dir", metavar="DIR", help="output directory of mrsweep run")
+
     s = sub.add_parser("simulate", help="run one scenario and print its metrics (and trace)")
     s.add_argument("config", metavar="CONFIG")
     s.add_argument("--scenario", type=int, default=0, metavar="K", help="scenario id (default 0)")
@@ -206,8 +252,33 @@ def cmd_validate(args: argparse.Namespace) -> int:
     big = large_grid_warning(cfg)
     if big is not None:
         warnings.warn(big, MrsweepWarning, stacklevel=2)
+    from mrsweep.capacity import MAX_RUN_SCENARIOS, estimate
+    from mrsweep.runner import available_cores
+
     print(cfg.describe())
     print(f"{cfg.n_scenarios} scenarios")
+    print(estimate(cfg, available_cores()).describe())
+    if cfg.n_scenarios > MAX_RUN_SCENARIOS:
+        print(f"note: more than the {MAX_RUN_SCENARIOS:,} scenarios one run may have")
+    return EXIT_OK
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from mrsweep.output import verify_output
+
+    problems, found, _manifest = verify_output(Path(args.dir))
+    if problems:
+        for p in problems:
+            print(f"mrsweep: verify: {args.dir}: {p}", file=sys.stderr)
+        _err(
+            f"{args.dir}: {len(problems)} problem{'s' * (len(problems) != 1)}; "
+            f"`mrsweep run CONFIG -o {args.dir} --resume` recomputes bad or missing parts"
+        )
+        return EXIT_FAILED
+    print(
+        f"{args.dir}: ok — {found.scenarios} scenarios in {found.total} parts, every content "
+        "hash, page checksum, config hash and scenario id verified"
+    )
     return EXIT_OK
 
 
@@ -230,19 +301,27 @@ def cmd_run(args: argparse.Namespace) -> int:
             chunk_size=args.chunk_size,
             scheduler=args.scheduler,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         kept = _kept(root)
+        signum = interrupted_code(e) - 128
         msg = "mrsweep: interrupted"
+        if signum != signal.SIGINT:
+            msg += f" by {signal.Signals(signum).name}"
         if kept is not None:
             msg += (
                 f"; {kept} kept in {root} "
                 f"(continue with: mrsweep run {args.config} -o {root} --resume)"
             )
         print(msg, file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
-    except ChunkError as e:
+        return interrupted_code(e)
+    except (ChunkError, OSError) as e:
+        from mrsweep.runner import _error_text
+
         kept = _kept(root) or "no chunks"
-        _err(f"{e}; {kept} kept in {root} (manifest status 'failed'; continue with --resume)")
+        _err(
+            f"{_error_text(e)}; {kept} kept in {root} (manifest status 'failed'; "
+            f"once fixed, continue with: mrsweep run {args.config} -o {root} --resume)"
+        )
         return EXIT_FAILED
     print(format_summary(summarize(out, args.objective)))
     print(f"results: {out}")
@@ -263,6 +342,7 @@ def _kept(root: Path) -> str | None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from mrsweep.config import load_config
     from mrsweep.errors import ConfigError
+    from mrsweep.output import command_unit
     from mrsweep.simulation import METRIC_UNITS, simulate, write_trace
 
     cfg = load_config(args.config)
@@ -276,27 +356,38 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     if args.every < 1 and (args.output is not None or args.plot is not None):
         raise ConfigError("--every", f"must be >= 1 to write or plot a trace, got {args.every}")
+    from mrsweep.output import check_file_target
+
+    for key, target in (("-o", args.output), ("--plot", args.plot)):
+        if target is not None:  # before simulating: a bad path costs nothing
+            check_file_target(Path(target), key)
     res = simulate(cfg, scenario=args.scenario, every=args.every)
     sc = cfg.scenario(args.scenario)
+    # Files first, printout last: a closed stdout (`| head`) loses no file.
+    lines = []
     head = f"scenario {args.scenario} (case {res.case!r}"
     if sc.swept:
         head += ", " + ", ".join(f"{k} = {v:.6g}" for k, v in sc.swept.items())
-    print(head + f"): {res.status} — {res.message}")
+    lines.append(head + f"): {res.status} — {res.message}")
     width = max(len(m) for m in METRIC_UNITS)
     for name, unit in METRIC_UNITS.items():
-        print(f"  {name:<{width}}  {res.metrics[name]:.6g} {unit}".rstrip())
+        lines.append(f"  {name:<{width}}  {res.metrics[name]:.6g} {unit}".rstrip())
     if args.output is not None:
         write_trace(res.trace, Path(args.output))
-        print(f"trace: {args.output} ({len(res.trace)} rows)")
+        lines.append(f"trace: {args.output} ({len(res.trace)} rows)")
     if args.plot is not None:
         plot_trace(
-            res.trace, Path(args.plot), title=f"{cfg.name}: scenario {args.scenario} ({res.case})"
+            res.trace,
+            Path(args.plot),
+            title=f"{cfg.name}: scenario {args.scenario} ({res.case})",
+            command_unit=command_unit(res.options),
         )
-        print(f"plot: {args.plot}")
+        lines.append(f"plot: {args.plot}")
+    print("\n".join(lines))
     return EXIT_OK
 
 
-def plot_trace(frame: Any, path: Path, title: str = "") -> None:
+def plot_trace(frame: Any, path: Path, title: str = "", command_unit: str = "") -> None:
     """z0, z1, z2 (m) and the damper command against t, as a two-panel figure."""
     import matplotlib
 
@@ -311,7 +402,7 @@ def plot_trace(frame: Any, path: Path, title: str = "") -> None:
     ax1.legend(loc="upper right")
     ax1.grid(True, alpha=0.3)
     ax2.plot(t, frame["cmd"].to_numpy(), color="C3", lw=1)
-    ax2.set_ylabel("damper command")
+    ax2.set_ylabel(f"damper command ({command_unit})" if command_unit else "damper command")
     ax2.set_xlabel("t (s)")
     ax2.grid(True, alpha=0.3)
     if title:
@@ -333,6 +424,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": cmd_run,
     "validate": cmd_validate,
     "simulate": cmd_simulate,
+    "verify": cmd_verify,
     **{name: cmd_delegated for name in DELEGATED},
 }
 
@@ -349,15 +441,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     from mrsweep.errors import ConfigError
 
     try:
-        with _printed_warnings():
+        with stop_signals_as_interrupts(), _printed_warnings():
             return COMMANDS[args.command](args)
     except ConfigError as e:
         _err(_config_error_text(e))
         return EXIT_USAGE
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         print("mrsweep: interrupted", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
+        return interrupted_code(e)
     except BrokenPipeError:
+        # The reader of stdout went away (`| head`): files are written before
+        # anything is printed, so only the rest of the printout is lost. Point
+        # stdout at /dev/null so the interpreter's final flush stays quiet.
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _err("stdout was closed (broken pipe); the rest of the printout is lost")
+        return EXIT_FAILED
+    except OSError as e:
+        from mrsweep.runner import _error_text
+
+        _err(_error_text(e))
         return EXIT_FAILED
     except Exception as e:  # noqa: BLE001 - a failure while running: exit 1, traceback kept
         traceback.print_exc()

@@ -1224,6 +1224,8 @@ def _load_recorded(path: Path, key: str) -> tuple[dict[str, np.ndarray], str]:
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".parquet", ".pq"):
         raise ConfigError(key, f"must be a .csv or .parquet file, got {path.name!r}")
+    if path.exists() and not path.is_file():  # a FIFO or device would block the read
+        raise ConfigError(key, f"{str(path)!r} is not a regular file")
     try:
         data = path.read_bytes()
     except (OSError, ValueError) as e:

@@ -26,3 +26,23 @@ class ConfigError(ValueError):
 class MrsweepWarning(UserWarning):
     """A config that runs but does not model what it may seem to (an
     idealised actuator, the as-printed equations, ...)."""
+
+
+class OutputError(ConfigError):
+    """An output directory that cannot be read as one complete, consistent run
+    (partial, mixed with another config's parts, or corrupted). ``key`` is the
+    directory."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT, SIGTERM or SIGHUP arrived: handled like Ctrl-C (finished chunks
+    are kept, the manifest says "interrupted"); ``signum`` says which."""
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    def __reduce__(self) -> tuple[type[Interrupted], tuple[int]]:
+        return (type(self), (self.signum,))

@@ -611,6 +611,9 @@ def main(args: argparse.Namespace) -> int:
     points = DEFAULT_POINTS if points is None else points
     output = getattr(args, "output", None)
     root = Path(output) if output is not None else Path(f"{cfg.output}-frf")
+    from mrsweep.output import check_dir_target
+
+    check_dir_target(root, "-o")  # before the sweeps: a bad path costs nothing
     frame = frequency_response(
         cfg,
         f_min,

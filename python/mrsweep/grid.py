@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import bisect
 import hashlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -305,6 +305,54 @@ def plan_chunks(cases: Sequence[Case], chunk_size: int) -> list[tuple[int, int]]
     for c in cases:
         out.extend((s, min(s + size, c.stop_id)) for s in range(c.first_id, c.stop_id, size))
     return out
+
+
+class ChunkPlan(Sequence[tuple[int, int]]):
+    """The chunks of :func:`plan_chunks`, computed from their index on demand:
+    a plan of 10**9 scenarios costs as little memory as one of ten (a list of
+    every chunk would not), and a resumed run finds chunk ``i`` directly.
+
+    ``spans`` are the cases' ``(first_id, n_scenarios)`` in id order.
+    """
+
+    def __init__(self, spans: Iterable[tuple[int, int]], chunk_size: int) -> None:
+        if (
+            isinstance(chunk_size, bool)
+            or not isinstance(chunk_size, int | np.integer)
+            or chunk_size < 1
+        ):
+            raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+        self.size = int(chunk_size)
+        self._spans = [(int(a), int(n)) for a, n in spans if int(n) > 0]
+        self._first_chunk: list[int] = []  # index of each case's first chunk
+        total = 0
+        for _, n in self._spans:
+            self._first_chunk.append(total)
+            total += -(-n // self.size)
+        self._len = total
+
+    @classmethod
+    def of(cls, cases: Sequence[Case], chunk_size: int) -> ChunkPlan:
+        return cls(((c.first_id, c.n_scenarios) for c in cases), chunk_size)
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __getitem__(self, i: int) -> tuple[int, int]:  # type: ignore[override]
+        if isinstance(i, slice):
+            raise TypeError("a ChunkPlan is indexed by one chunk index")
+        if i < 0:
+            i += self._len
+        if not 0 <= i < self._len:
+            raise IndexError(f"chunk index {i} out of range [0, {self._len})")
+        c = bisect.bisect_right(self._first_chunk, i) - 1
+        first, n = self._spans[c]
+        start = first + (i - self._first_chunk[c]) * self.size
+        return start, min(start + self.size, first + n)
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        for i in range(self._len):
+            yield self[i]
 
 
 def make_chunk(cases: Sequence[Case], start: int, stop: int) -> Chunk:

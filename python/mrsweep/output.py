@@ -22,6 +22,8 @@ field's metadata under ``b"unit"``.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
+import hashlib
 import json
 import math
 import os
@@ -38,7 +40,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mrsweep import _core
-from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.errors import ConfigError, MrsweepWarning, OutputError
+from mrsweep.lock import LOCK_NAME
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -348,14 +351,34 @@ def is_tmp(name: str) -> bool:
     return name.startswith(".") and name.endswith(".tmp")
 
 
-def write_parquet_atomic(table: pa.Table, path: Path) -> None:
+def content_digest(data: bytes | memoryview | pa.Buffer) -> str:
+    """The content hash a part is recorded under in the manifest."""
+    return "blake2b-128:" + hashlib.blake2b(memoryview(data), digest_size=16).hexdigest()
+
+
+def file_digest(path: Path) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            h.update(block)
+    return "blake2b-128:" + h.hexdigest()
+
+
+def write_parquet_atomic(table: pa.Table, path: Path) -> str:
+    """Write ``table`` to ``path`` (Parquet with CRC32 page checksums) through a
+    temporary file and a rename; returns the file's content digest."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, write_page_checksum=True)
+    data = sink.getvalue()
     tmp = tmp_name(path)
     try:
-        pq.write_table(table, tmp)
+        with open(tmp, "wb") as fh:
+            fh.write(memoryview(data))
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    return content_digest(data)
 
 
 def write_json_atomic(obj: Any, path: Path) -> None:
@@ -472,6 +495,7 @@ class Manifest:
             },
             "chunk_size": chunk_size,
             "chunks": {"total": n_chunks, "done": 0},
+            "parts": {},
             "scenarios_done": 0,
             "record": {"scenarios": list(cfg.record_scenarios), "every": cfg.record_every},
             "backend": backend,
@@ -486,7 +510,23 @@ class Manifest:
         return cls(Path(root), data)
 
     def write(self) -> None:
-        write_json_atomic(self.data, self.root / MANIFEST)
+        path = self.root / MANIFEST
+        try:
+            write_json_atomic(self.data, path)
+        except OSError as e:
+            if e.errno not in (errno.ENOSPC, errno.EDQUOT) or not path.is_file():
+                raise
+            # A full disk: the temporary copy found no room, but the manifest's
+            # own blocks are there; rewriting it in place is what lets a failed
+            # run say so (and why).
+            text = json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
+            fd = os.open(path, os.O_WRONLY)
+            try:
+                os.pwrite(fd, text.encode("utf-8"), 0)
+                os.ftruncate(fd, len(text.encode("utf-8")))
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
 
 # ---------------------------------------------------------------- directory states
@@ -508,7 +548,7 @@ def check_output(root: Path, *, resume: bool, overwrite: bool) -> str:
     if root.exists() and not root.is_dir():
         raise ConfigError("run.output", f"{str(root)!r} exists and is not a directory")
     exists = root.is_dir()
-    empty = exists and not any(root.iterdir())
+    empty = exists and all(p.name == LOCK_NAME for p in root.iterdir())
     if resume:
         if not exists or not is_mrsweep_output(root):
             raise ConfigError(
@@ -526,6 +566,44 @@ def check_output(root: Path, *, resume: bool, overwrite: bool) -> str:
         f"{str(root)!r} already exists and holds {what}; use --resume to continue it, "
         "--overwrite to replace it, or -o for another directory",
     )
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = Path(os.path.abspath(path))
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_dir_target(root: Path, key: str) -> None:
+    """A directory mrsweep is about to create or write: refused up front (a
+    ConfigError naming ``key``) when a part of its path is a file, or when the
+    first existing directory on the path is not writable."""
+    root = Path(root)
+    anc = _nearest_existing(root)
+    if not anc.is_dir():
+        what = "is not a directory" if anc != Path(os.path.abspath(root)) else "exists and is not a directory"
+        raise ConfigError(key, f"cannot write {str(root)!r}: {str(anc)!r} {what}")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ConfigError(key, f"cannot write {str(root)!r}: {str(anc)!r} is not writable")
+
+
+def check_file_target(path: Path, key: str, *, overwrite: bool = True) -> None:
+    """A file mrsweep is about to write, checked before any simulation: its
+    directory exists and is writable, and it is not a directory (nor, unless
+    ``overwrite``, an existing file)."""
+    path = Path(path)
+    parent = Path(os.path.abspath(path)).parent
+    if path.is_dir():
+        raise ConfigError(key, f"{str(path)!r} is a directory")
+    if not parent.is_dir():
+        anc = _nearest_existing(parent)
+        why = "does not exist" if anc.is_dir() else f"is not a directory ({str(anc)!r} is a file)"
+        raise ConfigError(key, f"cannot write {str(path)!r}: the directory {str(parent)!r} {why}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(key, f"cannot write {str(path)!r}: {str(parent)!r} is not writable")
+    if not overwrite and os.path.lexists(path):
+        raise ConfigError(key, f"{str(path)!r} already exists; use --overwrite to replace it")
 
 
 def clear_output(root: Path) -> None:
@@ -613,34 +691,202 @@ def part_files(root: Path) -> list[Path]:
     )
 
 
-def read_results(root: str | os.PathLike[str], columns: list[str] | None = None) -> pd.DataFrame:
+def manifest_plan(manifest: Mapping[str, Any]) -> Any:
+    """The run's chunk plan, from its manifest alone (cases and chunk size)."""
+    from mrsweep.grid import ChunkPlan
+
+    try:
+        spans = [(int(c["first_id"]), int(c["n_scenarios"])) for c in manifest["cases"]]
+        return ChunkPlan(spans, int(manifest["chunk_size"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError("run.output", f"manifest.json has no valid cases/chunk_size: {e}") from None
+
+
+@dataclass
+class PartCheck:
+    """What :func:`check_parts` found in ``scenarios/``."""
+
+    total: int  # chunks of the run
+    good: dict[int, Path]  # chunk index -> part that passed
+    bad: dict[Path, str]  # part -> why it fails
+    scenarios: int  # rows of the good parts
+
+    @property
+    def missing(self) -> int:
+        return self.total - len(self.good)
+
+
+def part_problem(
+    path: Path,
+    start: int,
+    stop: int,
+    config_hash: str | None,
+    *,
+    digest: str | None = None,
+    deep: bool = False,
+    names: list[str] | None = None,
+) -> str | None:
+    """Why the part of scenarios ``start <= id < stop`` is not this run's (None: it
+    is). Always: readable footer, row count, the config hash in its schema and its
+    id range. ``deep``: also the content digest (when recorded) and a full read
+    that verifies every page checksum and every scenario id."""
+    try:
+        meta = pq.read_metadata(path)
+        kv = meta.metadata or {}
+        got_hash = kv.get(b"mrsweep.config_hash", b"").decode()
+        if config_hash is not None and got_hash != config_hash:
+            return f"it belongs to another config (hash {got_hash[:12] or 'none'})"
+        if meta.num_rows != stop - start:
+            return f"it has {meta.num_rows} rows, its chunk {stop - start}"
+        if names is not None and meta.schema.to_arrow_schema().names != names:
+            return "its columns differ from the run's"
+        if _id_range(path, meta) != (start, stop - 1):
+            return f"its scenario ids are not {start}..{stop - 1}"
+        if deep and digest is not None and file_digest(path) != digest:
+            return "its content hash differs from the manifest's (the file was changed)"
+        if deep:
+            t = pq.ParquetFile(path, page_checksum_verification=True).read()
+            ids = _column_numpy(t.column("scenario_id"))
+            if not np.array_equal(ids, np.arange(start, stop, dtype=np.int64)):
+                return f"its scenario ids are not {start}..{stop - 1}"
+    except (OSError, ValueError, pa.ArrowException) as e:  # truncated, not Parquet, bad CRC
+        return f"it is unreadable ({_reason(e)})"
+    return None
+
+
+def _reason(e: BaseException) -> str:
+    text = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+    return text.strip().splitlines()[0] if text.strip() else type(e).__name__
+
+
+def check_parts(root: Path, manifest: Mapping[str, Any], *, deep: bool = False) -> PartCheck:
+    """Check every ``scenarios/part-*.parquet`` against the manifest: its index
+    names a chunk of the run, and :func:`part_problem` finds nothing."""
+    plan = manifest_plan(manifest)
+    digests = manifest.get("parts") or {}
+    config_hash = manifest.get("config_hash")
+    good: dict[int, Path] = {}
+    bad: dict[Path, str] = {}
+    rows = 0
+    d = Path(root) / SCENARIOS
+    if d.is_dir():
+        for p in part_files(root):
+            i = int(_PART_RE.match(p.name)[1])
+            if i >= len(plan) or p.name != part_path(root, i, len(plan)).name:
+                bad[p] = f"the run has no chunk {i}"
+                continue
+            a, b = plan[i]
+            why = part_problem(p, a, b, config_hash, digest=digests.get(p.name), deep=deep)
+            if why is None:
+                good[i] = p
+                rows += b - a
+            else:
+                bad[p] = why
+    return PartCheck(len(plan), good, bad, rows)
+
+
+def _table_columns(manifest: Mapping[str, Any]) -> list[str]:
+    return [
+        *ID_COLUMNS,
+        *manifest.get("swept_keys", []),
+        *manifest.get("metrics", METRIC_NAMES),
+        "status",
+        "diverged_at",
+    ]
+
+
+def read_results(
+    root: str | os.PathLike[str],
+    columns: str | Iterable[str] | None = None,
+    allow_partial: bool = False,
+) -> pd.DataFrame:
     """The scenario table of a run as a pandas DataFrame sorted by scenario_id.
 
-    ``columns`` reads only those columns (scenario_id is always included). A run
-    that has not finished gives the scenarios done so far, with a MrsweepWarning.
+    ``columns`` reads only those columns (one name or several; scenario_id is
+    always included). Every part is checked against the manifest (config hash,
+    row count, scenario ids; page checksums while reading): a directory that
+    mixes parts of another config, or holds a damaged part, raises
+    :class:`~mrsweep.errors.OutputError`. So does a run that is not complete,
+    unless ``allow_partial=True``: then the table holds the finished chunks,
+    with a MrsweepWarning saying how many.
     """
     root = Path(root)
-    files = part_files(root)
-    manifest_path = (root if root.name != SCENARIOS else root.parent) / MANIFEST
-    if manifest_path.is_file():
-        try:
-            m = json.loads(manifest_path.read_text(encoding="utf-8"))
-            if m.get("status") != "complete":
-                warnings.warn(
-                    f"{str(root)!r}: the run is {m.get('status')!r}; the table holds the finished "
-                    f"chunks only",
-                    MrsweepWarning,
-                    stacklevel=2,
-                )
-        except (OSError, ValueError):
-            pass
-    if columns is not None and "scenario_id" not in columns:
-        columns = ["scenario_id", *columns]
+    base = root.parent if root.name == SCENARIOS and not (root / MANIFEST).exists() else root
+    where = str(base)
+    manifest = read_manifest(base)
+    if isinstance(columns, str):
+        columns = [columns]
+    known = _table_columns(manifest)
+    if columns is not None:
+        columns = list(columns)
+        unknown = [c for c in columns if c not in known]
+        if unknown:
+            raise ConfigError(
+                "columns",
+                f"no column {unknown[0]!r} in the table; it has: {', '.join(known)}",
+            )
+        if "scenario_id" not in columns:
+            columns = ["scenario_id", *columns]
+    found = check_parts(base, manifest)
+    if found.bad:
+        p, why = next(iter(found.bad.items()))
+        more = f" (and {len(found.bad) - 1} more)" if len(found.bad) > 1 else ""
+        raise OutputError(
+            where,
+            f"{p.name} does not belong to this run: {why}{more}; run `mrsweep verify {where}`, "
+            "then `mrsweep run CONFIG -o DIR --resume` to recompute it",
+        )
+    status = manifest.get("status")
+    partial = status != "complete" or found.missing > 0
+    if partial:
+        text = (
+            f"the run is {status!r}: {len(found.good)} of {found.total} chunks "
+            f"({found.scenarios} of {manifest.get('scenarios')} scenarios) are written"
+        )
+        if not allow_partial:
+            raise OutputError(
+                where,
+                f"{text}; finish it with `mrsweep run CONFIG -o DIR --resume`, or read the "
+                "finished chunks with read_results(..., allow_partial=True)",
+            )
+        warnings.warn(f"{where!r}: {text}", MrsweepWarning, stacklevel=2)
+    files = [found.good[i] for i in sorted(found.good)]
     if not files:
-        raise FileNotFoundError(f"{str(root)!r} holds no finished scenario parts yet")
-    frame = pq.read_table([str(p) for p in files], columns=columns).to_pandas()
+        raise OutputError(where, "holds no finished scenario parts yet")
+    try:
+        frame = pq.read_table(
+            [str(p) for p in files], columns=columns, page_checksum_verification=True
+        ).to_pandas()
+    except (OSError, pa.ArrowException) as e:
+        raise OutputError(
+            where, f"a part is damaged ({_reason(e)}); run `mrsweep verify {where}`"
+        ) from None
     frame = frame.sort_values("scenario_id", kind="stable", ignore_index=True)
     return frame
+
+
+def verify_output(root: Path) -> tuple[list[str], PartCheck, dict[str, Any]]:
+    """Check a finished output directory in full (``mrsweep verify``): every
+    part's content hash, page checksums, config hash and scenario ids, every
+    chunk present, every recorded trace readable. Returns the problems found."""
+    root = Path(root)
+    manifest = read_manifest(root)
+    found = check_parts(root, manifest, deep=True)
+    problems = [f"{p.name}: {why}" for p, why in found.bad.items()]
+    if found.missing:
+        plan = manifest_plan(manifest)
+        absent = [part_path(root, i, len(plan)).name for i in range(len(plan)) if i not in found.good]
+        shown = ", ".join(absent[:5]) + (", ..." if len(absent) > 5 else "")
+        problems.append(f"{len(absent)} of {found.total} parts missing or bad: {shown}")
+    if manifest.get("status") != "complete":
+        problems.append(f"the manifest says the run is {manifest.get('status')!r}")
+    for k in (manifest.get("record") or {}).get("scenarios", []):
+        tp = trace_path(root, int(k))
+        try:
+            pq.ParquetFile(tp, page_checksum_verification=True).read()
+        except (OSError, ValueError, pa.ArrowException) as e:
+            problems.append(f"{TRACES}/{tp.name}: {_reason(e)}")
+    return problems, found, manifest
 
 
 # ---------------------------------------------------------------- summary

@@ -58,6 +58,7 @@ import pandas as pd
 
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.frf import analytic_transmissibility
+from mrsweep.output import check_dir_target
 
 OBJECTIVE = "z2_abs_integral"
 STUDY_RATIOS = {"27.7x (2.94 / 0.1062)": 2.94 / 0.1062, "18x (the study's conclusion)": 18.0}
@@ -132,7 +133,7 @@ def _slug(name: str) -> str:
 # ---------------------------------------------------------------- loading
 
 
-def _load(run_dir: Path) -> tuple[dict[str, Any], Any, pd.DataFrame]:
+def _load(run_dir: Path, allow_partial: bool = False) -> tuple[dict[str, Any], Any, pd.DataFrame]:
     from mrsweep.config import load_config
     from mrsweep.output import read_manifest
     from mrsweep.runner import read_results
@@ -143,7 +144,7 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], Any, pd.DataFrame]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MrsweepWarning)
         cfg = load_config(_restore_floats(manifest["config"]))
-        df = read_results(run_dir)
+        df = read_results(run_dir, allow_partial=allow_partial)
     if manifest.get("config_hash") not in (None, cfg.hash):
         warnings.warn(
             f"{str(run_dir)!r}: the manifest's config hash differs from its config's "
@@ -354,15 +355,24 @@ def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[st
 # ---------------------------------------------------------------- summary.md
 
 
-def _band(q: dict[str, float] | None) -> str:
+def _band(q: dict[str, float] | None, scale: float = 1.0) -> str:
     if not q or not q.get("n"):
         return "–"
-    return f"{_fmt(q['median'])} [{_fmt(q['p05'])}, {_fmt(q['p95'])}]"
+    return f"{_fmt(q['median'] * scale)} [{_fmt(q['p05'] * scale)}, {_fmt(q['p95'] * scale)}]"
+
+
+#: summary.md shows displacements in mm (as the README does); summary.json keeps SI.
+MM = 1e3
+#: The study's headline numbers belong to its own config (examples/paper.toml) only.
+STUDY_NAME = "paper"
 
 
 def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[str]]) -> None:
     obj = summary["objective"]
-    lines = [
+    lines = []
+    if summary.get("partial"):
+        lines += [f"**{summary['partial']}**", ""]
+    lines += [
         f"# mrsweep report: {summary['name']}",
         "",
         (
@@ -378,9 +388,13 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             f"Objective for the ratios and for choosing a swept case's reported point: `{obj}`."
         ),
         "",
-        f"The study: total displacement 2.94 -> 0.1062, i.e. {2.94 / 0.1062:.1f}x (its conclusion says 18x).",
-        "",
     ]
+    if summary["name"] == STUDY_NAME:
+        lines += [
+            ("The study: total displacement 2.94 -> 0.1062, i.e. "
+            f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."),
+            "",
+        ]
     for g, meta in summary["groups"].items():
         rows = [c for c in summary["cases"] if c["group"] == g]
         ref = meta["reference"]
@@ -391,7 +405,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             f"Reference (passive): `{ref}`; best passive: `{bp}`.",
             "",
             (
-                "| case | law | damper | n | ok | diverged | z2_abs_integral (m·s) | z2_peak (m) "
+                "| case | law | damper | n | ok | diverged | z2_abs_integral (mm·s) | z2_peak (mm) "
                 f"| ratio vs `{ref}` | ratio vs best passive |"
             ),
             "|---|---|---|---:|---:|---:|---|---|---|---|",
@@ -403,7 +417,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
                 name += f" (best of {c['points']} points: {sw})"
             lines.append(
                 f"| {name} | {c['law']} | {c['damper']} | {c['point_count']} | {c['point_ok']} | "
-                f"{c['point_diverged']} | {_band(c[OBJECTIVE])} | {_band(c['z2_peak'])} | "
+                f"{c['point_diverged']} | {_band(c[OBJECTIVE], MM)} | {_band(c['z2_peak'], MM)} | "
                 f"{_band(c['ratio_vs_reference'])} | {_band(c['ratio_vs_best_passive'])} |"
             )
         lines.append("")
@@ -834,10 +848,13 @@ def make_report(
     frf: bool = True,
     frf_points: int = FRF_POINTS,
     frf_range: tuple[float, float] = FRF_RANGE,
+    allow_partial: bool = False,
 ) -> Path:
     """Write the report of the run in ``run_dir`` to ``out_dir`` (default
     ``run_dir/report``) and return ``out_dir``. ``frf_points`` frequencies in
-    ``frf_range`` (Hz, log-spaced) make the transmissibility sweep."""
+    ``frf_range`` (Hz, log-spaced) make the transmissibility sweep. A run that
+    is not complete is refused unless ``allow_partial``; then summary.md starts
+    with "partial: N of M scenarios"."""
     from mrsweep import _core
 
     if objective not in _core.METRIC_NAMES:
@@ -846,10 +863,16 @@ def make_report(
         )
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
-    manifest, cfg, df = _load(run_dir)
+    check_dir_target(out, "-o")
+    manifest, cfg, df = _load(run_dir, allow_partial)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(cfg, df, objective)
     summary["run_status"] = manifest.get("status")
+    if len(df) < cfg.n_scenarios:
+        summary["partial"] = (
+            f"partial: {len(df)} of {cfg.n_scenarios} scenarios (the run is "
+            f"{manifest.get('status')!r}; every statistic is over the finished scenarios only)"
+        )
     figs: dict[str, list[str]] = {}
     if figures:
         with warnings.catch_warnings():
@@ -880,6 +903,11 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument(
         "--no-frf", action="store_true", help="skip the harmonic sweep (transmissibility)"
     )
+    parser.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="report an unfinished run (summary.md then starts with 'partial: N of M scenarios')",
+    )
 
 
 def main(args: Any) -> int:
@@ -888,6 +916,7 @@ def main(args: Any) -> int:
         getattr(args, "output", None),
         objective=getattr(args, "objective", None) or OBJECTIVE,
         frf=not getattr(args, "no_frf", False),
+        allow_partial=getattr(args, "allow_partial", False),
     )
     print(f"report: {out / 'summary.md'}")
     return 0

@@ -28,17 +28,22 @@ from pathlib import Path
 from typing import Any
 
 from mrsweep import _core
+from mrsweep.capacity import check_capacity, check_trace
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.grid import ChunkPlan
+from mrsweep.lock import output_lock
 from mrsweep.output import (
     SCENARIOS,
     TRACES,
     Manifest,
     TableBuilder,
+    check_dir_target,
     check_output,
+    check_parts,
     clear_output,
+    file_digest,
     now_iso,
-    part_ok,
     part_path,
     read_manifest,
     read_results,
@@ -88,6 +93,33 @@ def _batch(options: Any, params: Any, columns: Any, seeds: Any, arrays: Any) -> 
     return _core.run_batch(options, params, columns, seeds, arrays)
 
 
+#: How often a worker process checks that the sweep's process is alive (s).
+PARENT_POLL = 0.25
+_watching: list[int] = []  # the parent pid this worker process watches (set once)
+
+
+def _watch_parent(parent: int) -> None:
+    """In a worker process (loky, a local Dask worker): exit as soon as the sweep's
+    process is gone, however it went (SIGKILL included: the kernel then re-parents
+    this process), so no worker outlives the command. Ctrl-C in the terminal goes
+    to the whole process group; the sweep handles it, so the worker ignores it."""
+    if os.getpid() == parent or _watching or os.getppid() != parent:
+        return
+    _watching.append(parent)
+    import signal
+    import threading
+
+    with contextlib.suppress(ValueError):  # not this process's main thread (Dask)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="mrsweep-parent-watch", daemon=True).start()
+
+
 def _run_chunk(
     index: int,
     start: int,
@@ -97,9 +129,13 @@ def _run_chunk(
     columns: dict[str, Any],
     seeds: Any,
     arrays: dict[str, Any] | None,
+    parent: int = 0,
 ) -> tuple[int, dict[str, Any]]:
     """Runs in a worker (thread, process or Dask worker): numbers in, columns out."""
     import numpy as np
+
+    if parent:
+        _watch_parent(parent)
 
     # Arrays that crossed a process boundary (Dask frames, loky memmaps) may come
     # back non-contiguous or misaligned; the core wants plain C arrays.
@@ -259,34 +295,54 @@ def sweep(
     jobs = _check_args(backend, jobs, chunk_size, scheduler)
     root = Path(output) if output is not None else Path(cfg.output)
     mode = check_output(root, resume=resume, overwrite=overwrite)
+    check_dir_target(root, "run.output")
+    if mode == "resume":
+        _resumable(root, cfg)  # refused before the lock file is touched
+    else:
+        check_capacity(cfg, root, jobs, chunk_size)
+    for k in cfg.record_scenarios:
+        check_trace(cfg.scenario(k).params, cfg.record_every, "run.record.every")
+    if mode == "new":
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError("run.output", f"cannot create {str(root)!r}: {_reason(e)}") from None
+    with output_lock(root):
+        # Decided again under the lock: another writer may have just finished.
+        mode = check_output(root, resume=resume, overwrite=overwrite)
+        return _sweep_locked(cfg, root, mode, jobs, backend, progress, chunk_size, scheduler)
 
+
+def _sweep_locked(
+    cfg: Config,
+    root: Path,
+    mode: str,
+    jobs: int,
+    backend: str,
+    progress: bool,
+    chunk_size: int | None,
+    scheduler: str | None,
+) -> Path:
     run_warnings = list(cfg.warnings)
     big = large_grid_warning(cfg)
     if big is not None:
-        warnings.warn(big, MrsweepWarning, stacklevel=2)
+        warnings.warn(big, MrsweepWarning, stacklevel=3)
         run_warnings.append(big)
 
     old: dict[str, Any] | None = None
     if mode == "resume":
-        old = read_manifest(root)
-        if old.get("config_hash") != cfg.hash:
-            raise ConfigError(
-                "run.output",
-                f"{str(root)!r} holds a run of a different config (hash "
-                f"{str(old.get('config_hash'))[:12]}, this config {cfg.hash[:12]}); use "
-                "--overwrite to replace it or -o for another directory",
-            )
+        old = _resumable(root, cfg)
         size = old.get("chunk_size")
         if isinstance(size, bool) or not isinstance(size, int) or size < 1:
             raise ConfigError("run.output", f"{str(root)!r}: manifest.json has no valid chunk_size")
         if chunk_size is not None and chunk_size != size:
             msg = f"resuming with the run's chunk size {size}; chunk_size {chunk_size} ignored"
-            warnings.warn(msg, MrsweepWarning, stacklevel=2)
+            warnings.warn(msg, MrsweepWarning, stacklevel=3)
         chunk_size = size
     elif chunk_size is None:
         chunk_size = cfg.chunk_size if cfg.chunk_size is not None else default_chunk_size(cfg, jobs)
 
-    plan = cfg.chunks(chunk_size)
+    plan = ChunkPlan.of(cfg.cases, chunk_size)
     n_chunks = len(plan)
     if old is not None and old.get("chunks", {}).get("total") != n_chunks:
         raise ConfigError(
@@ -301,19 +357,25 @@ def sweep(
 
     done: set[int] = set()
     if old is not None:
-        for i, (a, b) in enumerate(plan):
-            p = part_path(root, i, n_chunks)
-            if p.exists():
-                if part_ok(p, a, b, builder.schema):
-                    done.add(i)
-                else:
-                    log.warning("recomputing %s: unreadable or incomplete", p.name)
-                    p.unlink()
-        keep = {part_path(root, i, n_chunks).name for i in done}
+        digests = dict(old.get("parts") or {})
+        found = check_parts(root, {**old, "parts": digests}, deep=True)
+        for p, why in found.bad.items():
+            warnings.warn(f"recomputing {p.name}: {why}", MrsweepWarning, stacklevel=3)
+            p.unlink(missing_ok=True)
+        done = set(found.good)
+        keep = {p.name for p in found.good.values()}
+        for name in list(digests):
+            if name not in keep:
+                del digests[name]
+        for p in found.good.values():  # written after the last manifest update
+            if p.name not in digests:
+                digests[p.name] = file_digest(p)
         remove_stray(root / SCENARIOS, keep)
         remove_stray(root / TRACES, {p.name for p in (root / TRACES).glob("scenario-*.parquet")})
         manifest = Manifest(root, old)
-        manifest.data.update(backend=backend, jobs=jobs, scheduler=scheduler, warnings=run_warnings)
+        manifest.data.update(
+            backend=backend, jobs=jobs, scheduler=scheduler, warnings=run_warnings, parts=digests
+        )
     else:
         manifest = Manifest.new(
             root,
@@ -326,20 +388,45 @@ def sweep(
             warnings_=run_warnings,
         )
     session = _Session(cfg, root, plan, builder, manifest)
-    session.start(done)
     try:
-        pending = [i for i in range(n_chunks) if i not in done]
-        if pending:
-            _run_pending(session, pending, backend, jobs, scheduler, progress)
-        _write_traces(cfg, root)
+        session.start(done)
+        pending = (i for i in range(n_chunks) if i not in done)
+        if len(done) < n_chunks:
+            _run_pending(session, pending, n_chunks - len(done), backend, jobs, scheduler, progress)
+        _write_traces(cfg, root, manifest)
     except KeyboardInterrupt:
         session.finish("interrupted")
         raise
     except BaseException as exc:
-        session.finish("failed", error=str(exc) or type(exc).__name__)
+        session.finish("failed", error=_error_text(exc))
         raise
     session.finish("complete")
     return root
+
+
+def _resumable(root: Path, cfg: Config) -> dict[str, Any]:
+    """The manifest of the run in ``root``, which must be of ``cfg``."""
+    old = read_manifest(root)
+    if old.get("config_hash") != cfg.hash:
+        raise ConfigError(
+            "run.output",
+            f"{str(root)!r} holds a run of a different config (hash "
+            f"{str(old.get('config_hash'))[:12]}, this config {cfg.hash[:12]}); use "
+            "--overwrite to replace it or -o for another directory",
+        )
+    return old
+
+
+def _reason(e: BaseException) -> str:
+    return e.strerror if isinstance(e, OSError) and e.strerror else (str(e) or type(e).__name__)
+
+
+def _error_text(exc: BaseException) -> str:
+    """The one line the manifest (and the CLI) report a failure with."""
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{_reason(exc)} ({type(exc).__name__})"
+    return str(exc) or type(exc).__name__
 
 
 @dataclass
@@ -348,7 +435,7 @@ class _Session:
 
     cfg: Config
     root: Path
-    plan: list[tuple[int, int]]
+    plan: ChunkPlan
     builder: TableBuilder
     manifest: Manifest
     steps: int = 0
@@ -389,7 +476,8 @@ class _Session:
     def write_part(self, index: int, chunk: Any, out: dict[str, Any]) -> int:
         """Writes one finished chunk (atomically); returns its scenario count."""
         table = self.builder.table(chunk, out)
-        write_parquet_atomic(table, part_path(self.root, index, len(self.plan)))
+        path = part_path(self.root, index, len(self.plan))
+        self.manifest.data["parts"][path.name] = write_parquet_atomic(table, path)
         n = len(chunk)
         self.steps += int(out["steps"])
         self.done += n
@@ -410,7 +498,8 @@ class _Session:
 
 def _run_pending(
     session: _Session,
-    pending: list[int],
+    pending: Iterator[int],
+    n_pending: int,
     backend: str,
     jobs: int,
     scheduler: str | None,
@@ -419,6 +508,7 @@ def _run_pending(
     from joblib import delayed
 
     cfg, plan = session.cfg, session.plan
+    parent = os.getpid()
     inflight: dict[int, Any] = {}  # chunks dispatched and not yet written (<= 2 per worker)
 
     def tasks() -> Iterator[Any]:
@@ -427,12 +517,20 @@ def _run_pending(
             ch = inflight[i] = cfg.chunk(start, stop)
             case = ch.case
             yield delayed(_run_chunk)(
-                i, start, stop, case.options, case.params, ch.columns, ch.seed, case.arrays or None
+                i,
+                start,
+                stop,
+                case.options,
+                case.params,
+                ch.columns,
+                ch.seed,
+                case.arrays or None,
+                parent if backend != "threads" and not scheduler else 0,
             )
 
     with (
         progress_bar(cfg.n_scenarios, session.done, progress) as bar,
-        _parallel(backend, jobs, scheduler, len(pending)) as parallel,
+        _parallel(backend, jobs, scheduler, n_pending) as parallel,
     ):
         results = parallel()(tasks())
         try:
@@ -449,7 +547,7 @@ def _run_pending(
                     close()
 
 
-def _write_traces(cfg: Config, root: Path) -> None:
+def _write_traces(cfg: Config, root: Path, manifest: Manifest) -> None:
     """``traces/scenario-KKKKKKK.parquet`` for ``run.record.scenarios`` (long format:
     scenario_id, then the trace columns, one row per recorded time)."""
     if not cfg.record_scenarios:
@@ -464,6 +562,7 @@ def _write_traces(cfg: Config, root: Path) -> None:
         path = trace_path(root, k)
         if path.exists() and trace_ok(path):
             continue
+        check_trace(cfg.scenario(k).params, cfg.record_every, "run.record.every")
         res = simulate(cfg, k, every=cfg.record_every)
         frame = res.trace
         n = len(frame)
@@ -477,4 +576,5 @@ def _write_traces(cfg: Config, root: Path) -> None:
             )
             arrays.append(pa.array(values))
         schema = pa.schema(fields, metadata={b"mrsweep.config_hash": cfg.hash.encode()})
-        write_parquet_atomic(pa.Table.from_arrays(arrays, schema=schema), path)
+        digest = write_parquet_atomic(pa.Table.from_arrays(arrays, schema=schema), path)
+        manifest.data.setdefault("traces", {})[path.name] = digest

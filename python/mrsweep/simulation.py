@@ -32,6 +32,10 @@ TRACE_UNITS: dict[str, str] = {
 }
 
 
+#: ``every`` beyond any step count (the core's steps are at most 1e12).
+MAX_EVERY = 2**62
+
+
 def core_error(exc: ValueError, prefix: str = "") -> ConfigError:
     """The core's ValueError("key: rule") as a ConfigError naming the key."""
     key, _, rule = str(exc).partition(": ")
@@ -74,9 +78,16 @@ def simulate(
     ``every`` decimates the trace (every k-th integration step, t = 0 included);
     ``every=0`` skips the trace.
     """
+    import numpy as np
+
     cfg = load_config(config)
-    if not isinstance(every, int) or isinstance(every, bool) or every < 0:
+    if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 0:
         raise ConfigError("every", f"must be an integer >= 0, got {every!r}")
+    if isinstance(scenario, bool) or not isinstance(scenario, int | np.integer):
+        raise ConfigError("scenario", f"must be an integer scenario id, got {scenario!r}")
+    scenario, every = int(scenario), int(every)
+    # Any ``every`` past the step count keeps t = 0 alone; the core counts in 64 bits.
+    every = min(every, MAX_EVERY)
     if not 0 <= scenario < cfg.n_scenarios:
         raise ConfigError("scenario", f"must be in [0, {cfg.n_scenarios}), got {scenario}")
     sc = cfg.scenario(scenario)

@@ -117,6 +117,13 @@ class TuneResult:
     config_hash: str = ""
     config_name: str = ""
     evaluations: int = 0
+    #: The signal that stopped the search (Ctrl-C: 2, SIGTERM: 15), else 0;
+    #: the gains are then the best of the evaluations done so far.
+    interrupted_by: int = 0
+
+    @property
+    def interrupted(self) -> bool:
+        return self.interrupted_by != 0
 
     @property
     def improvement(self) -> float:
@@ -137,7 +144,8 @@ class TuneResult:
                 else f"{self.base_objective:.6g} {unit}".rstrip()
                 + (f"  ({self.improvement:.4g}x better)" if math.isfinite(self.improvement) else "")
             ),
-            f"# evaluations: {self.evaluations}",
+            f"# evaluations: {self.evaluations}"
+            + (" (interrupted: the best so far)" if self.interrupted else ""),
             "[controller]",
         ]
         for k, v in self.gains.items():
@@ -422,6 +430,12 @@ def tune(
     keys = _tuned_keys(case0) if keys is None else _explicit_keys(case0, keys)
     if not keys:
         raise ConfigError("controller.law", f"case {case0.name!r}: nothing to tune")
+    if budget < 2 ** len(keys):
+        raise ConfigError(
+            "--budget",
+            f"must be at least {2 ** len(keys)} to tune {len(keys)} keys (a coarse grid of "
+            f"2 values per key), got {budget}",
+        )
     reps = int(replications) if replications is not None else cfg0.replications
     if reps < 1:
         raise ConfigError("--replications", f"must be >= 1, got {reps}")
@@ -457,8 +471,12 @@ def tune(
         f"objective mean {objective} over {per_eval} scenarios ({reps} replicates, run.seed = {run_seed}); "
         f"budget {budget}",
     )
+    interrupted = 0
+    base_value, base_div = math.inf, 0
+    best_gains, best_value = dict(base_gains), math.inf
     try:
         base_value, base_div = evaluate(base_gains)
+        best_value = base_value
         record("base", base_gains, base_value, base_div)
         _say(
             progress,
@@ -576,6 +594,16 @@ def tune(
                     },
                 )
             best_gains, best_value = state["gains"], state["best"]
+    except KeyboardInterrupt as exc:
+        # Keep the best point evaluated so far (Ctrl-C, SIGTERM).
+        done = [h for h in history if math.isfinite(h["objective"])]
+        if not done:
+            raise
+        top = min(done, key=lambda h: (h["objective"], h["evaluation"]))
+        best_gains = {k: float(top[k.split(".", 1)[1]]) for k in keys}
+        best_value = float(top["objective"])
+        interrupted = int(getattr(exc, "signum", 2))
+        _say(progress, f"interrupted after {len(history) - 1} evaluations")
     finally:
         evaluate.close()
 
@@ -599,6 +627,7 @@ def tune(
         config_hash=cfg0.hash,
         config_name=cfg0.name,
         evaluations=len(history) - 1,
+        interrupted_by=interrupted,
     )
 
 
@@ -622,11 +651,30 @@ def add_arguments(parser: Any) -> None:
         "gains, e.g. kp,ki,kd, plus any controller key the case sweeps)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress lines")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace the output file if it exists"
+    )
+
+
+def output_path(args: Any) -> Path:
+    """``-o``, else ``<run name>-tuned.toml`` in the current directory."""
+    out = getattr(args, "output", None)
+    if out:
+        return Path(out)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MrsweepWarning)
+        name = load_config(args.config).name
+    return Path(f"{name}-tuned.toml")
 
 
 def main(args: Any) -> int:
+    from mrsweep.output import check_file_target
+
     objective = getattr(args, "objective", None) or DEFAULT_OBJECTIVE
     budget = getattr(args, "budget", None)
+    path = output_path(args)
+    # Before the search: a result that cannot be written is not worth computing.
+    check_file_target(path, "-o", overwrite=getattr(args, "overwrite", False))
     result = tune(
         args.config,
         objective=objective,
@@ -647,9 +695,13 @@ def main(args: Any) -> int:
             file=sys.stderr,
         )
         return 1
-    out = getattr(args, "output", None)
-    path = Path(out) if out else Path(f"{result.config_name}-tuned.toml")
     path.write_text(result.to_toml(), encoding="utf-8")
     print(result.to_toml(), end="")
     print(f"best gains: {path}")
+    if result.interrupted:
+        print(
+            f"mrsweep: interrupted; the best of {result.evaluations} evaluations is in {path}",
+            file=sys.stderr,
+        )
+        return 128 + result.interrupted_by
     return 0
