@@ -311,7 +311,8 @@ impl Trace {
     pub fn with_rows(rows: u64, n_steps: usize, every: usize) -> Result<Trace> {
         let bytes = rows.saturating_mul(8 * Self::COLUMNS.len() as u64);
         let advice = |what: &str| {
-            let k = (bytes / MAX_TRACE_BYTES + 1).max(every as u64 + 1);
+            // rows scale as 1/every: this many times fewer fit under the limit
+            let k = (every as u64).saturating_mul(bytes / MAX_TRACE_BYTES + 1);
             Error::config(
                 "every",
                 format!(

@@ -568,7 +568,7 @@ beta_max = 2e4
 [controller]
 law = "pid"
 kp = {{ linspace = [1e4, 1e6, {n}] }}
-kd = {{ linspace = [1e2, 1e4, {n}] }}
+kd = {{ linspace = [1e2, 1e4, {n2}] }}
 [disturbance]
 kind = "uniform-random"
 amplitude = 0.01
@@ -577,16 +577,17 @@ sample_hz = 10.0
 
 
 @pytest.mark.parametrize(
-    ("n", "reps", "named"),
+    ("n", "n2", "reps", "named"),
     [
-        (10_000_000, 1, "controller.kp (10000000 values) x controller.kd (10000000 values)"),
-        (1, 1_000_000_000, "run.replications (1000000000)"),
-        (10_000_000, 1000, "controller.kp (10000000 values)"),
+        # the three: two axes of 10^7; 10^7 x 10^3 replications; 10^9 replications
+        (10**7, 10**7, 1, "controller.kp (10000000 values) x controller.kd (10000000 values)"),
+        (10**7, 1, 1000, "controller.kp: the sweep has 10,000,000,000 scenarios"),
+        (1, 1, 10**9, "run.replications (1000000000)"),
     ],
 )
-def test_a_huge_grid_is_refused_in_flat_memory(tmp_path, n, reps, named):
+def test_a_huge_grid_is_refused_in_flat_memory(tmp_path, n, n2, reps, named):
     cfg = tmp_path / "huge.toml"
-    cfg.write_text(HUGE.format(n=n, reps=reps))
+    cfg.write_text(HUGE.format(n=n, n2=n2, reps=reps))
     limit = 3 << 30  # address space: a list of every chunk would not fit
     val = run_cli("validate", cfg, preexec_fn=_limited(limit), timeout=60)
     assert val.returncode == 0, val.stderr
@@ -620,7 +621,7 @@ def test_a_trace_too_large_is_a_config_error_suggesting_every(tmp_path, referenc
     cfg, _ = reference
     long = tmp_path / "long.toml"
     long.write_text(cfg.read_text().replace("t_end = 0.5", "t_end = 1e5"))
-    with pytest.raises(ConfigError, match=r"every: .*96\.0 GB.*--every 45"):
+    with pytest.raises(ConfigError, match=r"every: .*96\.0+ GB.*one step in 45 \(--every 45\)"):
         simulate(long, every=1)
     p = run_cli("simulate", long, "-o", tmp_path / "t.parquet", preexec_fn=_limited(3 << 30))
     assert p.returncode == 2 and "--every 45" in p.stderr and "Traceback" not in p.stderr

@@ -16,7 +16,6 @@ the damper model and the controller).
 
 from __future__ import annotations
 
-import math
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -174,7 +173,7 @@ def check_trace(params: dict[str, float], every: int, key: str) -> None:
         return
     rows = trace_rows(params, every)
     if rows * TRACE_ROW_BYTES > MAX_TRACE_BYTES:
-        k = math.ceil(rows * TRACE_ROW_BYTES / MAX_TRACE_BYTES) * every + 1
+        k = every * (rows * TRACE_ROW_BYTES // MAX_TRACE_BYTES + 1)  # as the core says
         raise ConfigError(
             key,
             f"a recorded trace of {rows:,} rows would take "

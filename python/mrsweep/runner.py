@@ -206,14 +206,19 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
     if scheduler:
         client = Client(scheduler)
     else:
-        cluster = LocalCluster(
-            n_workers=max(1, min(jobs, n_tasks)),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        client = Client(cluster)
+        with _terminal_signals_blocked():
+            cluster = LocalCluster(
+                n_workers=max(1, min(jobs, n_tasks)),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            client = Client(cluster)
+        # Dask workers run their event loop in their main thread and install
+        # asyncio's own SIGINT handler there; replace it (see below).
+        with contextlib.suppress(Exception):
+            client.run(_ignore_terminal_signals)
     try:
         with joblib.parallel_config(backend="dask"):
             yield make(-1, None)
@@ -223,6 +228,41 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         if cluster is not None:
             with contextlib.suppress(Exception):
                 cluster.close()
+
+
+def _ignore_terminal_signals() -> None:
+    """In a local worker process: Ctrl-C and a hang-up, which the terminal sends
+    to the whole process group, are the sweep's to handle (the worker stops
+    with the sweep, which it watches)."""
+    import signal
+
+    for name in ("SIGINT", "SIGHUP"):
+        if hasattr(signal, name):
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(getattr(signal, name), signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _terminal_signals_blocked() -> Iterator[None]:
+    """Ctrl-C (and a terminal hang-up) go to the whole process group. Blocked
+    while the local Dask cluster starts, they stay blocked in its event-loop
+    thread and in every worker it spawns (a signal mask is inherited), so only
+    this process handles them — the workers stop with it (they watch it) instead
+    of printing their own KeyboardInterrupt tracebacks. A signal that arrives
+    meanwhile is delivered here as soon as the mask is restored."""
+    import signal
+    import threading
+
+    names = ("SIGINT", "SIGHUP")
+    sigs = {getattr(signal, n) for n in names if hasattr(signal, n)}
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def available_cores() -> int:
