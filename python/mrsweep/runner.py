@@ -198,7 +198,12 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         yield make(jobs, "threading")
         return
     if backend == "loky":
-        yield make(jobs, "loky")
+        # Every loky worker watches this process from its start (not only from
+        # its first chunk): none outlives the command, even a SIGKILLed one.
+        with joblib.parallel_config(
+            backend="loky", initializer=_watch_parent, initargs=(os.getpid(),)
+        ):
+            yield make(jobs, None)
         return
     from dask.distributed import Client, LocalCluster  # checked importable by sweep()
 
