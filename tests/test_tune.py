@@ -152,7 +152,7 @@ def test_seed_and_replications_select_the_held_out_tuning_disturbances(tmp_path)
     # of run.seed S, not of the config's run.seed.
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = tune(SMALL, budget=6, progress=False, jobs=1, seed=2024, replications=5)
+        r = tune(SMALL, budget=8, progress=False, jobs=1, seed=2024, replications=5)
     assert (r.seed, r.replications) == (2024, 5)
     on_tuning = held_out(SMALL, r.gains, seed=2024, replications=5)
     assert r.objective == pytest.approx(on_tuning.mean(), rel=1e-12)
@@ -173,7 +173,7 @@ def test_seed_and_replications_select_the_held_out_tuning_disturbances(tmp_path)
     args = argparse.Namespace(
         config=str(path),
         objective="z2_abs_integral",
-        budget=6,
+        budget=8,
         output=str(out),
         no_progress=True,
         jobs=1,

@@ -1048,6 +1048,7 @@ def add_arguments(parser: Any) -> None:
         "--precision", type=float, default=PRECISION, metavar="REL",
         help="relative standard error the 'replications needed' aims at (default 0.01)",
     )  # fmt: skip
+    parser.add_argument(
         "--allow-partial",
         action="store_true",
         help="report an unfinished run (summary.md then starts with 'partial: N of M scenarios')",
