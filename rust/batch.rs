@@ -194,6 +194,7 @@ mod tests {
                 .with_opt("controller.anti_windup", "back-calculation")
                 .with("controller.kb", 0.5),
             base.clone().with_opt("controller.measure", "z2-z0"),
+            base.clone().with_opt("controller.measure", "v2"),
             base.clone().with_opt("controller.law", "passive"),
             base.clone().with("run.t_start_metrics", 0.1),
             base.clone()
@@ -208,6 +209,22 @@ mod tests {
                 assert_eq!(bits(&fast), bits(&slow), "isa level {isa}");
             }
             crate::lanes::set_isa_cap(u8::MAX);
+        }
+    }
+
+    #[test]
+    fn every_pid_measure_runs_in_the_lanes_with_the_scalar_bits() {
+        // z2, z2-z0, v2 and a2 all run in lane blocks now (a2 with one more
+        // derivative evaluation per step); each equals the width-1 path.
+        let (base, c, seeds) = mixed();
+        for measure in ["z2", "z2-z0", "v2", "a2"] {
+            let p = base
+                .clone()
+                .with_opt("controller.measure", measure)
+                .with("run.t_end", 0.05);
+            let slow = run_batch_with(&p, &cols(&c), &seeds, false).unwrap();
+            let fast = run_batch_with(&p, &cols(&c), &seeds, true).unwrap();
+            assert_eq!(bits(&fast), bits(&slow), "{measure}");
         }
     }
 

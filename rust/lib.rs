@@ -31,3 +31,5 @@ pub use scenario::{simulate, Scenario, SimResult};
 mod lane_matrix_tests;
 #[cfg(test)]
 pub(crate) mod physics_tests;
+#[cfg(test)]
+mod truth_tests;

@@ -178,23 +178,51 @@ def test_summary_md_numbers_equal_the_parquet_table(run):
         ok = sub[sub.status == "ok"]
         assert [int(x) for x in cells[3:6]] == [len(sub), len(ok), int((sub.status != "ok").sum())]
         for cell, series in (
-            (cells[6], ok["z2_abs_integral"]),
-            (cells[7], ok["z2_peak"]),
+            (cells[6], ok["z2_abs_integral"] * 1e3),  # summary.md in mm·s and mm
+            (cells[7], ok["z2_peak"] * 1e3),
             (cells[8], ratio(df, REFERENCE[name], name)),
         ):
             np.testing.assert_allclose(band(cell), q(series), rtol=5e-4)
     assert "idealised" in rows["pid-ideal-actuator"][2]
-    assert "27.7x" in (rep / "summary.md").read_text()
+    # The study's headline (2.94 -> 0.1062, 27.7x) belongs to examples/paper.toml only.
+    assert "27.7x" not in (rep / "summary.md").read_text()
 
 
-def test_time_history_replays_the_reported_scenario(run):
-    out, _ = run
+def test_time_history_replays_the_reported_scenario(run, tmp_path, monkeypatch):
+    # The report's time histories are re-simulated: record which scenario each
+    # one replays and check it is replicate 0 of the case's reported grid
+    # point, and that the replay reproduces that row of the table.
+    out, rep = run
     df = read_results(out)
-    cfg = mrsweep.load_config(CONFIG)
-    k = int(df[(df.case == "skyhook") & (df.replicate == 0)]["scenario_id"].iloc[0])
-    res = mrsweep.simulate(cfg, k, every=0)
-    row = df[df.scenario_id == k].iloc[0]
-    assert res.metrics["z2_abs_integral"] == row["z2_abs_integral"]
+    from mrsweep import simulation
+
+    replayed = []
+    real = simulation.simulate
+
+    def spy(cfg, scenario=0, every=1, **kw):
+        res = real(cfg, scenario, every=every, **kw)
+        replayed.append((scenario, res))
+        return res
+
+    monkeypatch.setattr(simulation, "simulate", spy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        make_report(out, tmp_path / "rep", frf=False)
+    summary = json.loads((rep / "summary.json").read_text())
+    want = {}
+    for c in summary["cases"]:
+        sel = df[
+            (df.case == c["name"]) & (df.point_id == c["reported_point"]) & (df.replicate == 0)
+        ]
+        want[c["name"]] = int(sel["scenario_id"].iloc[0])
+    assert sorted(k for k, _ in replayed) == sorted(want.values())
+    for k, res in replayed:
+        row = df[df.scenario_id == k].iloc[0]
+        assert row["replicate"] == 0
+        for name in ("z2_abs_integral", "z2_peak", "cmd_mean"):
+            assert res.metrics[name] == row[name] or (
+                math.isnan(res.metrics[name]) and math.isnan(row[name])
+            ), (k, name)
 
 
 def test_harmonic_sweep_matches_the_linear_analytic_curve():
@@ -208,7 +236,8 @@ def test_harmonic_sweep_matches_the_linear_analytic_curve():
     f = np.array([1.5, 5.0, 12.0])
     got = harmonic_sweep(info, cfg, f, 1e-3)
     want = analytic_transmissibility(f, 50.0, 500.0, 2e6, 2e5, 2e3, 2000.0)
-    np.testing.assert_allclose(got, want, rtol=0.02)
+    # The report's short runs keep some transient; measured 1.5e-8, 1.7e-4, 6.7e-3.
+    assert np.all(np.abs(got / want - 1.0) < [1.5e-7, 1.6e-3, 0.02])
 
 
 def test_cli_report(run, tmp_path, capsys):
