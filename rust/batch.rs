@@ -9,7 +9,7 @@
 //! chunking nor the grouping changes any result.
 
 use crate::error::{Error, Result};
-use std::rc::Rc;
+use std::sync::Arc;
 
 use crate::kernel::{one_frequency, table_for, BaseTable};
 use crate::lanes::{block_key, block_lanes, run_block, same_block};
@@ -91,7 +91,7 @@ pub fn run_batch_with(
         // shares a realisation, else one per lane (harmonics of one
         // frequency share a unit phasor instead).
         let shared = block.iter().all(|s| s.disturbance == first.disturbance);
-        let tables: Option<Vec<Rc<BaseTable>>> = if shared {
+        let tables: Option<Vec<Arc<BaseTable>>> = if shared {
             table_for(first).map(|t| vec![t])
         } else if one_frequency(&block) {
             None

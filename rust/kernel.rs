@@ -8,9 +8,7 @@
 //! operations the width-1 instance computes, so a scenario's result is the
 //! same bits whichever lane, block or chunk it ran in.
 
-use std::cell::RefCell;
-use std::collections::VecDeque;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use rand_chacha::ChaCha8Rng;
 
@@ -78,47 +76,63 @@ impl BaseTable {
     }
 }
 
-/// Runs' base-motion tables kept per thread, most recently used first, up
-/// to [`TABLE_CACHE_BYTES`]: the cases of a study see the same realisation at
-/// one replicate (common random numbers), so one band-limited-noise table
-/// serves every case's chunk of that replicate, not only the blocks of one.
-const TABLE_CACHE_BYTES: usize = 192 << 20;
+/// Runs' base-motion tables kept for the process, up to
+/// `MRSWEEP_TABLE_CACHE_MB` (default 512 MiB): the cases of a study see the
+/// same realisation at one replicate (common random numbers), so one
+/// band-limited-noise table serves every case's chunks of that replicate,
+/// not only the blocks of one chunk. When full, tables of another time grid
+/// are dropped first; tables of the current grid are kept and newcomers are
+/// not (a study cycles through its replicates case after case: keeping the
+/// first ones serves every later case, where evicting the oldest would serve
+/// none). The cache changes only speed: a table is the samples the loop
+/// would fill.
+type CachedTable = ((u64, usize, usize), Disturbance, Arc<BaseTable>);
 
-type CachedTable = ((u64, usize, usize), Disturbance, Rc<BaseTable>);
+static TABLES: Mutex<Vec<CachedTable>> = Mutex::new(Vec::new());
 
-thread_local! {
-    static TABLES: RefCell<VecDeque<CachedTable>> = const { RefCell::new(VecDeque::new()) };
+fn table_cache_bytes() -> usize {
+    static CAP: OnceLock<usize> = OnceLock::new();
+    *CAP.get_or_init(|| {
+        let mb = std::env::var("MRSWEEP_TABLE_CACHE_MB")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .unwrap_or(512);
+        mb << 20
+    })
 }
 
 /// The whole-run table of `s`'s base motion (built, or from the cache);
 /// None when the run is too long to tabulate.
-pub fn table_for(s: &Scenario) -> Option<Rc<BaseTable>> {
+pub fn table_for(s: &Scenario) -> Option<Arc<BaseTable>> {
     let key = (s.dt.to_bits(), s.n_steps, s.substeps);
-    TABLES.with(|cache| {
-        let mut cache = cache.borrow_mut();
-        if let Some(i) = cache
+    {
+        let cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, _, t)) = cache
             .iter()
-            .position(|(k, d, _)| *k == key && *d == s.disturbance)
+            .find(|(k, d, _)| *k == key && *d == s.disturbance)
         {
-            let hit = cache.remove(i).expect("found");
-            let table = hit.2.clone();
-            cache.push_front(hit);
-            return Some(table);
+            return Some(t.clone());
         }
-        let table = Rc::new(BaseTable::new(s)?);
-        cache.push_front((key, s.disturbance.clone(), table.clone()));
-        let mut bytes = 0;
-        let keep = cache
-            .iter()
-            .take_while(|(_, _, t)| {
-                bytes += t.bytes();
-                bytes <= TABLE_CACHE_BYTES
-            })
-            .count()
-            .max(1);
-        cache.truncate(keep);
-        Some(table)
-    })
+    }
+    // Built outside the lock: another thread may build the same table at
+    // the same time; both are the same samples.
+    let table = Arc::new(BaseTable::new(s)?);
+    let mut cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+    let cap = table_cache_bytes();
+    let mut bytes: usize = cache.iter().map(|(_, _, t)| t.bytes()).sum();
+    if bytes + table.bytes() > cap {
+        cache.retain(|(k, _, t)| {
+            let keep = *k == key;
+            if !keep {
+                bytes -= t.bytes();
+            }
+            keep
+        });
+    }
+    if bytes + table.bytes() <= cap {
+        cache.push((key, s.disturbance.clone(), table.clone()));
+    }
+    Some(table)
 }
 
 /// Whether every scenario is a harmonic of one frequency (the unit-phasor
