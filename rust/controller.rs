@@ -306,15 +306,10 @@ pub struct Controller {
 
 impl Controller {
     pub fn from_params(p: &Params, damper: &Damper, dt: f64, seed: u64) -> Result<Self> {
-        let law_name = p.choice(
-            "controller.law",
-            "passive",
-            &["passive", "pid", "skyhook", "groundhook", "hybrid"],
-        )?;
-        let period = match p.nums.get("controller.rate_hz") {
+        let law_name = p.pick("controller.law")?;
+        let period = match p.get_opt("controller.rate_hz")? {
             None => dt,
-            Some(_) => {
-                let rate = p.positive("controller.rate_hz")?;
+            Some(rate) => {
                 let period = 1.0 / rate;
                 if period < dt * (1.0 - 1e-9) {
                     return Err(Error::config(
@@ -333,14 +328,14 @@ impl Controller {
                     0.0
                 };
                 Law::Passive {
-                    command: damper.clamp(p.finite_or("controller.command", default)?),
+                    command: damper.clamp(p.get_or("controller.command", default)?),
                 }
             }
             "skyhook" | "groundhook" | "hybrid" => {
                 Law::SemiActive(semi_active_from_params(p, damper, law_name)?)
             }
             _ => {
-                let n = p.positive_or("controller.n", 100.0)?;
+                let n = p.get("controller.n")?;
                 if period * n >= 2.0 {
                     return Err(Error::config(
                         "controller.n",
@@ -352,26 +347,18 @@ impl Controller {
                     ));
                 }
                 Law::Pid(Pid {
-                    kp: p.finite_or("controller.kp", 0.0)?,
-                    ki: p.finite_or("controller.ki", 0.0)?,
-                    kd: p.finite_or("controller.kd", 0.0)?,
+                    kp: p.get("controller.kp")?,
+                    ki: p.get("controller.ki")?,
+                    kd: p.get("controller.kd")?,
                     n,
-                    bias: p.finite_or("controller.bias", 0.0)?,
-                    anti_windup: match p.choice(
-                        "controller.anti_windup",
-                        "clamping",
-                        &["clamping", "back-calculation", "none"],
-                    )? {
+                    bias: p.get("controller.bias")?,
+                    anti_windup: match p.pick("controller.anti_windup")? {
                         "clamping" => AntiWindup::Clamping,
                         "back-calculation" => AntiWindup::BackCalculation,
                         _ => AntiWindup::None,
                     },
-                    kb: p.non_negative_or("controller.kb", 1.0)?,
-                    measure: match p.choice(
-                        "controller.measure",
-                        "z2",
-                        &["z2", "z2-z0", "v2", "a2"],
-                    )? {
+                    kb: p.get("controller.kb")?,
+                    measure: match p.pick("controller.measure")? {
                         "z2" => Measure::Z2,
                         "z2-z0" => Measure::Z2MinusZ0,
                         "v2" => Measure::V2,
@@ -396,7 +383,7 @@ impl Controller {
                 ));
             }
         }
-        let delay = p.non_negative_or("controller.delay", 0.0)?;
+        let delay = p.get("controller.delay")?;
         let delay_steps = (delay / dt).round();
         // The delay line holds one measurement per step (56 B each).
         if delay_steps > 1e6 {
@@ -405,7 +392,7 @@ impl Controller {
                 format!("must be at most 1e6 integration steps (run.dt = {dt} s), got {delay} s"),
             ));
         }
-        let noise_rms = p.non_negative_or("controller.sensor_noise_rms", 0.0)?;
+        let noise_rms = p.get("controller.sensor_noise_rms")?;
         Ok(Controller {
             law,
             damper: damper.clone(),
@@ -497,27 +484,14 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
         "groundhook" => SemiActiveKind::Groundhook,
         _ => SemiActiveKind::Hybrid,
     };
-    let variant = match p.choice(
-        "controller.variant",
-        "continuous",
-        &["continuous", "on-off"],
-    )? {
+    let variant = match p.pick("controller.variant")? {
         "continuous" => Variant::Continuous,
         _ => Variant::OnOff,
     };
     let alpha = match kind {
         SemiActiveKind::Skyhook => 1.0,
         SemiActiveKind::Groundhook => 0.0,
-        SemiActiveKind::Hybrid => {
-            let a = p.finite_or("controller.alpha", 0.5)?;
-            if !(0.0..=1.0).contains(&a) {
-                return Err(Error::config(
-                    "controller.alpha",
-                    format!("must be in [0, 1], got {a}"),
-                ));
-            }
-            a
-        }
+        SemiActiveKind::Hybrid => p.get("controller.alpha")?,
     };
     let viscous = matches!(damper.model, DamperModel::Viscous);
     // A gain is needed by the continuous variant, by the native-unit mapping
@@ -526,8 +500,8 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
     let default_gain = (viscous && damper.cmd_max.is_finite()).then_some(damper.cmd_max);
     let needed = variant == Variant::Continuous || !damper.cmd_max.is_finite();
     let gain = |key: &str, used: bool| -> Result<f64> {
-        if p.nums.contains_key(key) {
-            return p.non_negative_or(key, 0.0);
+        if let Some(g) = p.get_opt(key)? {
+            return Ok(g);
         }
         match default_gain {
             Some(d) => Ok(d),

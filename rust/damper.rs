@@ -153,26 +153,26 @@ impl BoucWen {
 
     /// Reads every key, each defaulting to `damper.preset`'s value.
     pub fn from_params(p: &Params) -> Result<Self> {
-        let names: Vec<&str> = BOUC_WEN_PRESETS.iter().map(|(n, _)| *n).collect();
-        let preset_name = p.choice("damper.preset", "spencer1997", &names)?;
+        let preset_name = p.pick("damper.preset")?;
         let base = BoucWen::preset(preset_name).expect("listed presets are complete");
-        let non_negative = |k: &str, d: f64| p.non_negative_or(&format!("damper.{k}"), d);
+        // Each key under its schema rule, defaulting to the preset's value.
+        let get = |k: &str, d: f64| p.get_or(&format!("damper.{k}"), d);
         let bw = BoucWen {
-            c0a: non_negative("c0a", base.c0a)?,
-            c0b: non_negative("c0b", base.c0b)?,
-            k0: non_negative("k0", base.k0)?,
-            c1a: non_negative("c1a", base.c1a)?,
-            c1b: non_negative("c1b", base.c1b)?,
-            k1: non_negative("k1", base.k1)?,
-            x0: p.finite_or("damper.x0", base.x0)?,
-            alpha_a: non_negative("alpha_a", base.alpha_a)?,
-            alpha_b: non_negative("alpha_b", base.alpha_b)?,
-            gamma: non_negative("gamma", base.gamma)?,
-            beta: p.finite_or("damper.beta", base.beta)?,
-            a: p.positive_or("damper.a", base.a)?,
-            n: p.finite_or("damper.n", base.n)?,
-            eta: p.positive_or("damper.eta", base.eta)?,
-            v_max: p.positive_or("damper.v_max", base.v_max)?,
+            c0a: get("c0a", base.c0a)?,
+            c0b: get("c0b", base.c0b)?,
+            k0: get("k0", base.k0)?,
+            c1a: get("c1a", base.c1a)?,
+            c1b: get("c1b", base.c1b)?,
+            k1: get("k1", base.k1)?,
+            x0: get("x0", base.x0)?,
+            alpha_a: get("alpha_a", base.alpha_a)?,
+            alpha_b: get("alpha_b", base.alpha_b)?,
+            gamma: get("gamma", base.gamma)?,
+            beta: get("beta", base.beta)?,
+            a: get("a", base.a)?,
+            n: get("n", base.n)?,
+            eta: get("eta", base.eta)?,
+            v_max: get("v_max", base.v_max)?,
         };
         if bw.c0a + bw.c1a <= 0.0 {
             return Err(Error::config(
@@ -190,12 +190,6 @@ impl BoucWen {
                     "beta + gamma must be > 0 (with gamma >= 0 this bounds z), got {} + {}",
                     bw.beta, bw.gamma
                 ),
-            ));
-        }
-        if !(1.0..=64.0).contains(&bw.n) {
-            return Err(Error::config(
-                "damper.n",
-                format!("must be in [1, 64], got {}", bw.n),
             ));
         }
         Ok(bw)
@@ -304,16 +298,12 @@ pub struct Damper {
 
 impl Damper {
     pub fn from_params(p: &Params) -> Result<Self> {
-        let tau = p.non_negative_or("damper.tau", 0.0)?;
-        let model = p.choice(
-            "damper.model",
-            "viscous",
-            &["viscous", "bingham", "bouc-wen"],
-        )?;
+        let tau = p.get("damper.tau")?;
+        let model = p.pick("damper.model")?;
         let mut damper = match model {
             "viscous" => {
-                let lo = p.num_or("damper.beta_min", 0.0)?;
-                let hi = p.num_or("damper.beta_max", f64::INFINITY)?;
+                let lo = p.get("damper.beta_min")?;
+                let hi = p.get("damper.beta_max")?;
                 if lo > hi {
                     return Err(Error::config(
                         "damper.beta_min",
@@ -326,30 +316,64 @@ impl Damper {
                 Damper::new(DamperModel::Viscous, lo, hi, tau, 0.0)
             }
             "bingham" => {
-                let i_max = p.positive_or("damper.i_max", 2.0)?;
+                let i_max = p.get("damper.i_max")?;
                 let model = DamperModel::Bingham {
-                    c0: p.non_negative_or("damper.c0", 0.0)?,
-                    fy0: p.non_negative_or("damper.fy0", 0.0)?,
-                    fy_gain: p.non_negative_or("damper.fy_gain", 0.0)?,
-                    v_eps: p.positive_or("damper.v_eps", 1e-3)?,
+                    c0: p.get("damper.c0")?,
+                    fy0: p.get("damper.fy0")?,
+                    fy_gain: p.get("damper.fy_gain")?,
+                    v_eps: p.get("damper.v_eps")?,
                 };
-                let beta2 = p.non_negative_or("damper.beta2", 0.0)?;
+                let beta2 = p.get("damper.beta2")?;
                 Damper::new(model, 0.0, i_max, tau, beta2)
             }
             _ => {
                 let bw = BoucWen::from_params(p)?;
-                let beta2 = p.non_negative_or("damper.beta2", 0.0)?;
+                let beta2 = p.get("damper.beta2")?;
                 let v_max = bw.v_max;
                 Damper::new(DamperModel::BoucWen(bw), 0.0, v_max, tau, beta2)
             }
         };
         if let DamperModel::BoucWen(_) = damper.model {
-            damper.v_ref = p.positive_or("damper.v_ref", DEFAULT_V_REF)?;
+            damper.v_ref = p.get_or("damper.v_ref", DEFAULT_V_REF)?;
         }
         if !matches!(damper.model, DamperModel::Viscous) {
             damper.plant = PlantHint::from_params(p);
         }
         Ok(damper)
+    }
+
+    /// The unit of the command (the model's native one).
+    pub fn command_unit(&self) -> &'static str {
+        match self.model {
+            DamperModel::Viscous => "N*s/m",
+            DamperModel::Bingham { .. } => "A",
+            DamperModel::BoucWen(_) => "V",
+        }
+    }
+
+    /// The viscous coefficient (N·s/m) of the damper's linear part at a held
+    /// command: what a linear estimate of the mount's damping may count on
+    /// (viscous: the command; Bingham: c0, its yield ignored; Bouc–Wen: c0
+    /// and c1 in series, its hysteresis ignored), plus beta2.
+    pub fn linear_damping(&self, cmd: f64) -> f64 {
+        let own = match &self.model {
+            DamperModel::Viscous => cmd,
+            DamperModel::Bingham { c0, .. } => *c0,
+            DamperModel::BoucWen(bw) => {
+                let c0 = bw.c0b.mul_add(cmd, bw.c0a);
+                let c1 = bw.c1b.mul_add(cmd, bw.c1a);
+                if c0 + c1 > 0.0 {
+                    c0 * c1 / (c0 + c1)
+                } else {
+                    0.0
+                }
+            }
+        };
+        if own.is_finite() {
+            own.max(0.0) + self.beta2
+        } else {
+            self.beta2
+        }
     }
 
     pub fn new(model: DamperModel, cmd_min: f64, cmd_max: f64, tau: f64, beta2: f64) -> Self {
@@ -710,7 +734,10 @@ pub fn rk4_stable(q: Complex<f64>) -> bool {
     r.norm() <= q.re.exp().max(1.0) + 1e-12
 }
 
-fn push_eigenvalues(j: &SMatrix<f64, STATE_LEN, STATE_LEN>, out: &mut Vec<Complex<f64>>) {
+pub(crate) fn push_eigenvalues(
+    j: &SMatrix<f64, STATE_LEN, STATE_LEN>,
+    out: &mut Vec<Complex<f64>>,
+) {
     if !j.iter().all(|v| v.is_finite()) {
         out.push(Complex::new(f64::INFINITY, 0.0));
         return;

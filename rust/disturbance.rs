@@ -10,7 +10,7 @@
 //! ż0 is always the analytic derivative of z0 (never a finite difference), so
 //! the two are exactly consistent.
 //!
-//! # Kinds and keys (`disturbance.kind`, default `"harmonic"`)
+//! # Kinds and keys (`disturbance.kind`, required; the schema is `crate::schema`)
 //!
 //! - `"harmonic"`: `amplitude` (m, ≥ 0), `freq_hz` (> 0), `phase` (rad, a
 //!   number, default 0, or the option `"random"`: uniform in [0, 2π), the first
@@ -249,16 +249,6 @@ fn key(name: &str) -> String {
     format!("disturbance.{name}")
 }
 
-/// A required finite number >= 0.
-fn non_negative(p: &Params, key: &str) -> Result<f64> {
-    let v = p.finite(key)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(Error::config(key, format!("must be >= 0, got {v}")))
-    }
-}
-
 /// A phase: a number (rad, default 0) or the option "random", which takes the
 /// supplied uniform draw u in [0, 1).
 fn phase_param(p: &Params, key: &str, u: f64) -> Result<f64> {
@@ -268,7 +258,7 @@ fn phase_param(p: &Params, key: &str, u: f64) -> Result<f64> {
             key,
             format!("must be a number (rad) or \"random\", got {other:?}"),
         )),
-        None => p.finite_or(key, 0.0),
+        None => p.get(key),
     }
 }
 
@@ -280,12 +270,12 @@ fn uniform(rng: &mut ChaCha8Rng) -> f64 {
 impl Disturbance {
     /// Build the disturbance of one scenario; `seed` is its disturbance seed.
     pub fn from_params(p: &Params, seed: u64) -> Result<Self> {
-        let kind = p.choice("disturbance.kind", "harmonic", &KINDS)?;
+        let kind = p.pick("disturbance.kind")?;
         let mut rng = keyed(seed, STREAM_DISTURBANCE);
         match kind {
             "harmonic" => {
-                let amplitude = non_negative(p, &key("amplitude"))?;
-                let freq = p.positive(&key("freq_hz"))?;
+                let amplitude = p.get(&key("amplitude"))?;
+                let freq = p.get(&key("freq_hz"))?;
                 let phase = phase_param(p, &key("phase"), uniform(&mut rng))?;
                 Ok(Disturbance::Harmonic(Tone::new(amplitude, freq, phase)))
             }
@@ -293,15 +283,15 @@ impl Disturbance {
             "band-limited-noise" => Self::band_limited_noise(p, &mut rng),
             "uniform-random" => Self::uniform_random(p, &mut rng),
             "shock" => Ok(Disturbance::Shock {
-                amplitude: non_negative(p, &key("amplitude"))?,
-                duration: p.positive(&key("duration"))?,
-                start: p.non_negative_or(&key("start"), 0.0)?,
+                amplitude: p.get(&key("amplitude"))?,
+                duration: p.get(&key("duration"))?,
+                start: p.get(&key("start"))?,
             }),
             "bump" => {
-                let height = p.finite(&key("height"))?;
-                let length = p.positive(&key("length"))?;
-                let speed = p.positive(&key("speed"))?;
-                let start = p.non_negative_or(&key("start"), 0.0)?;
+                let height = p.get(&key("height"))?;
+                let length = p.get(&key("length"))?;
+                let speed = p.get(&key("speed"))?;
+                let start = p.get(&key("start"))?;
                 let duration = length / speed;
                 if !(duration.is_finite() && duration > 0.0) {
                     return Err(Error::config(
@@ -316,10 +306,10 @@ impl Disturbance {
                 })
             }
             "chirp" => Ok(Disturbance::Chirp {
-                amplitude: non_negative(p, &key("amplitude"))?,
-                f_start: non_negative(p, &key("f_start"))?,
-                f_end: non_negative(p, &key("f_end"))?,
-                t_end: p.positive("run.t_end")?,
+                amplitude: p.get(&key("amplitude"))?,
+                f_start: p.get(&key("f_start"))?,
+                f_end: p.get(&key("f_end"))?,
+                t_end: p.get("run.t_end")?,
                 phase: phase_param(p, &key("phase"), uniform(&mut rng))?,
             }),
             "recorded" => Ok(Disturbance::Recorded(Recorded::from_params(p)?)),
@@ -342,8 +332,8 @@ impl Disturbance {
             if !p.has(&k("amplitude")) {
                 break;
             }
-            let amplitude = non_negative(p, &k("amplitude"))?;
-            let freq = p.positive(&k("freq_hz"))?;
+            let amplitude = p.get(&k("amplitude"))?;
+            let freq = p.get(&k("freq_hz"))?;
             let phase = phase_param(p, &k("phase"), u)?;
             tones.push(Tone::new(amplitude, freq, phase));
         }
@@ -379,23 +369,16 @@ impl Disturbance {
     }
 
     fn band_limited_noise(p: &Params, rng: &mut ChaCha8Rng) -> Result<Self> {
-        let rms = non_negative(p, &key("rms"))?;
-        let f_lo = non_negative(p, &key("f_lo"))?;
-        let f_hi = p.finite(&key("f_hi"))?;
+        let rms = p.get(&key("rms"))?;
+        let f_lo = p.get(&key("f_lo"))?;
+        let f_hi = p.get(&key("f_hi"))?;
         if !(f_hi > f_lo) {
             return Err(Error::config(
                 key("f_hi"),
                 format!("must be > f_lo ({f_lo}), got {f_hi}"),
             ));
         }
-        let nk = key("n_components");
-        let nf = p.finite_or(&nk, DEFAULT_N_COMPONENTS as f64)?;
-        if !(nf >= 1.0 && nf <= MAX_N_COMPONENTS as f64 && nf.fract() == 0.0) {
-            return Err(Error::config(
-                nk,
-                format!("must be an integer in [1, {MAX_N_COMPONENTS}], got {nf}"),
-            ));
-        }
+        let nf = p.get(&key("n_components"))?;
         let n = nf as usize;
         let amplitude = (2.0 / nf).sqrt() * rms;
         let width = (f_hi - f_lo) / nf;
@@ -417,9 +400,9 @@ impl Disturbance {
     }
 
     fn uniform_random(p: &Params, rng: &mut ChaCha8Rng) -> Result<Self> {
-        let amplitude = non_negative(p, &key("amplitude"))?;
-        let sample_hz = p.positive(&key("sample_hz"))?;
-        let t_end = p.positive("run.t_end")?;
+        let amplitude = p.get(&key("amplitude"))?;
+        let sample_hz = p.get(&key("sample_hz"))?;
+        let t_end = p.get("run.t_end")?;
         let span = (t_end * sample_hz).ceil();
         // Knots j = 0..=ceil(t_end·sample_hz) + 1.
         if !(span + 2.0 <= MAX_UNIFORM_KNOTS as f64) {

@@ -187,11 +187,13 @@ fn harmonic_matches_formula() {
 }
 
 #[test]
-fn default_kind_is_harmonic_and_phase_defaults_to_zero() {
+fn kind_is_required_and_phase_defaults_to_zero() {
+    // The schema makes disturbance.kind required (as the config always did).
     let p = Params::new()
         .with("disturbance.amplitude", 2.0)
         .with("disturbance.freq_hz", 1.0);
-    let d = build(&p);
+    assert_eq!(err_of(&p), Error::Missing("disturbance.kind".into()));
+    let d = build(&p.with_opt("disturbance.kind", "harmonic"));
     assert!(matches!(d, Disturbance::Harmonic(t) if t.phase == 0.0));
     let (z, v) = d.eval(0.25);
     assert!((z - 2.0).abs() < 1e-15 && v.abs() < 1e-14);
@@ -1030,6 +1032,7 @@ fn every_validation_error_names_its_key() {
                 assert!(rule.contains("got"), "rule without value: {rule}")
             }
             Error::Missing(_) => {}
+            Error::Unknown { .. } => panic!("unexpected unknown key: {text}"),
         }
     }
 }

@@ -11,6 +11,19 @@ pub enum Error {
     /// A required parameter was not supplied.
     #[error("{0}: missing")]
     Missing(String),
+    /// A key the schema does not know (with the nearest known key).
+    #[error("{key}: {}", unknown_rule(.suggestion))]
+    Unknown {
+        key: String,
+        suggestion: Option<String>,
+    },
+}
+
+fn unknown_rule(suggestion: &Option<String>) -> String {
+    match suggestion {
+        Some(s) => format!("unknown key (did you mean {s}?)"),
+        None => "unknown key".to_string(),
+    }
 }
 
 impl Error {
@@ -25,6 +38,16 @@ impl Error {
         match self {
             Error::Config { key, .. } => key,
             Error::Missing(key) => key,
+            Error::Unknown { key, .. } => key,
+        }
+    }
+
+    /// What is wrong, without the key.
+    pub fn rule(&self) -> String {
+        match self {
+            Error::Config { rule, .. } => rule.clone(),
+            Error::Missing(_) => "missing".to_string(),
+            Error::Unknown { suggestion, .. } => unknown_rule(suggestion),
         }
     }
 }

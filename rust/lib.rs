@@ -15,7 +15,9 @@ pub mod model;
 pub mod params;
 pub mod rng;
 pub mod scenario;
+pub mod schema;
 pub mod select;
+pub mod stability;
 
 #[cfg(feature = "python")]
 mod python;

@@ -55,17 +55,17 @@ pub struct Plant {
 
 impl Plant {
     pub fn from_params(p: &Params) -> Result<Self> {
-        let m1 = p.positive("plant.m1")?;
-        let m2 = p.positive("plant.m2")?;
-        let c1 = p.positive("plant.c1")?;
-        let c2 = p.positive("plant.c2")?;
-        let beta1 = p.non_negative_or("plant.beta1", 0.0)?;
-        let gravity = p.non_negative_or("plant.gravity", 9.81)?;
-        let contact = match p.choice("plant.contact", "unilateral", &["unilateral", "bilateral"])? {
+        let m1 = p.get("plant.m1")?;
+        let m2 = p.get("plant.m2")?;
+        let c1 = p.get("plant.c1")?;
+        let c2 = p.get("plant.c2")?;
+        let beta1 = p.get("plant.beta1")?;
+        let gravity = p.get("plant.gravity")?;
+        let contact = match p.pick("plant.contact")? {
             "unilateral" => Contact::Unilateral,
             _ => Contact::Bilateral,
         };
-        let equations = match p.choice("plant.equations", "newton", &["newton", "as-printed"])? {
+        let equations = match p.pick("plant.equations")? {
             "newton" => Equations::Newton,
             _ => Equations::AsPrinted,
         };
@@ -120,8 +120,10 @@ impl Plant {
             return Err(Error::config(
                 "run.dt",
                 format!(
-                    "dt = {dt} exceeds RK4's stability limit {:.3e} s for the plant's highest \
-                     natural frequency {w:.4e} rad/s (rule: dt·ω_max ≤ {RK4_STABILITY_LIMIT})",
+                    "dt = {dt} s is beyond RK4's stability limit for the plant's highest \
+                     natural frequency omega_max = {w:.6e} rad/s ({:.6e} Hz): the rule is \
+                     dt * omega_max <= {RK4_STABILITY_LIMIT}, i.e. dt <= {:.6e} s",
+                    w / std::f64::consts::TAU,
                     RK4_STABILITY_LIMIT / w
                 ),
             ));

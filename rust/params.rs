@@ -1,11 +1,15 @@
 //! Flat, dotted-key parameters of one scenario, as Python's resolved config
 //! hands them over: numbers (`plant.m1`), options (`controller.law`) and
 //! sampled arrays (`disturbance.t` of a recorded file). Every getter returns a
-//! keyed `Error` instead of panicking.
+//! keyed `Error` instead of panicking. The schema getters (`get`, `get_or`,
+//! `get_opt`, `pick`) take the key's rule and default from
+//! [`crate::schema`], and [`Params::check_known`] refuses a key the schema
+//! does not know.
 
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
+use crate::schema::{self, Default, Key, Type};
 
 #[derive(Debug, Clone, Default)]
 pub struct Params {
@@ -151,6 +155,107 @@ impl Params {
                 key,
                 format!("must be one of {}, got {v:?}", choices.join(", ")),
             ))
+        }
+    }
+}
+
+/// Reading through the schema: the key's rule and default come from its row.
+impl Params {
+    /// The schema row of `key` (a key the core reads but the schema lacks is
+    /// a core bug; reported as a config error, never a panic).
+    fn spec(key: &str) -> Result<&'static Key> {
+        schema::lookup(key)
+            .ok_or_else(|| Error::config(key, "is read by the core but missing from its schema"))
+    }
+
+    /// Refuse a key the schema does not know, suggesting the nearest one.
+    pub fn check_known(&self) -> Result<()> {
+        let mut keys: Vec<&String> = self
+            .nums
+            .keys()
+            .chain(self.opts.keys())
+            .chain(self.arrays.keys())
+            .filter(|k| !schema::is_known(k))
+            .collect();
+        keys.sort();
+        match keys.first() {
+            None => Ok(()),
+            Some(k) => Err(Error::Unknown {
+                key: k.to_string(),
+                suggestion: schema::suggest(k),
+            }),
+        }
+    }
+
+    /// Checks `v` against the key's rule.
+    fn obey(key: &str, spec: &Key, v: f64) -> Result<f64> {
+        if v.is_nan() {
+            return Err(Error::config(key, "must be a number, got NaN"));
+        }
+        if v.is_infinite() && !spec.rule.inf_ok {
+            return Err(Error::config(key, format!("must be finite, got {v}")));
+        }
+        if spec.ty == Type::Integer && (v.fract() != 0.0 || !spec.rule.holds(v)) {
+            return Err(Error::config(
+                key,
+                format!("must be an integer {}, got {v}", spec.rule.text()),
+            ));
+        }
+        if !spec.rule.holds(v) {
+            return Err(Error::config(
+                key,
+                format!("must be {}, got {v}", spec.rule.text()),
+            ));
+        }
+        Ok(v)
+    }
+
+    /// A number, its schema default when absent (a key without one is missing).
+    pub fn get(&self, key: &str) -> Result<f64> {
+        let spec = Self::spec(key)?;
+        match (self.nums.get(key), spec.default) {
+            (Some(v), _) => Self::obey(key, spec, *v),
+            (None, Default::Number(d)) => Ok(d),
+            (None, _) => Err(Error::Missing(key.to_string())),
+        }
+    }
+
+    /// A number under the schema's rule, `default` when absent (a default
+    /// that depends on other keys: a preset, the damper's range).
+    pub fn get_or(&self, key: &str, default: f64) -> Result<f64> {
+        let spec = Self::spec(key)?;
+        match self.nums.get(key) {
+            Some(v) => Self::obey(key, spec, *v),
+            None => Ok(default),
+        }
+    }
+
+    /// A number under the schema's rule, None when absent.
+    pub fn get_opt(&self, key: &str) -> Result<Option<f64>> {
+        let spec = Self::spec(key)?;
+        self.nums
+            .get(key)
+            .map(|v| Self::obey(key, spec, *v))
+            .transpose()
+    }
+
+    /// A choice key's value, its schema default when absent.
+    pub fn pick(&self, key: &str) -> Result<&str> {
+        let spec = Self::spec(key)?;
+        let Type::Choice(choices) = spec.ty else {
+            return Err(Error::config(key, "is not a choice in the core's schema"));
+        };
+        let v = match (self.opt(key), spec.default) {
+            (Some(v), _) => v,
+            (None, Default::Text(d)) => d,
+            (None, _) => return Err(Error::Missing(key.to_string())),
+        };
+        match choices.iter().find(|c| **c == v) {
+            Some(c) => Ok(c),
+            None => Err(Error::config(
+                key,
+                format!("must be one of {}, got {v:?}", choices.join(", ")),
+            )),
         }
     }
 }

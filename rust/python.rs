@@ -1,25 +1,46 @@
 //! The pyo3 binding, `mrsweep._core`: converts at the boundary, releases the
-//! GIL around the physics (one helper), and maps core errors to ValueError
-//! (one `From`). Python's `mrsweep` wraps these into its public API.
+//! GIL around the physics (one helper), maps each core error kind to its
+//! `mrsweep.errors` class (one `From`; all are ConfigError, a ValueError,
+//! with `.key`, `.rule`, `.case`) and exports the config schema. Python's
+//! `mrsweep` wraps these into its public API.
 
 use std::collections::HashMap;
 
 use numpy::{IntoPyArray, PyReadonlyArray1};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 
 use crate::batch::run_batch;
+use crate::damper::{Damper, BOUC_WEN_PRESETS};
 use crate::error::Error;
 use crate::metrics::{METRIC_NAMES, METRIC_UNITS};
 use crate::params::Params;
 use crate::scenario::{simulate, Scenario};
+use crate::schema::{self, Default, Role, Type, SECTIONS};
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
-        // "key: rule"; Python re-raises it as mrsweep.ConfigError.
-        PyValueError::new_err(e.to_string())
+        Python::attach(|py| config_error(py, &e).unwrap_or_else(|err| err))
     }
+}
+
+/// The error as an instance of its class in `mrsweep.errors` (one class per
+/// error kind, every one a ConfigError): structured, never a string to split.
+fn config_error(py: Python<'_>, e: &Error) -> PyResult<PyErr> {
+    let errors = py.import("mrsweep.errors")?;
+    let (class, extra) = match e {
+        Error::Config { .. } => ("ConfigError", None),
+        Error::Missing(_) => ("MissingKeyError", None),
+        Error::Unknown { suggestion, .. } => ("UnknownKeyError", suggestion.clone()),
+    };
+    let kwargs = PyDict::new(py);
+    if let Some(s) = extra {
+        kwargs.set_item("suggestion", s)?;
+    }
+    let exc = errors
+        .getattr(class)?
+        .call((e.key(), e.rule()), Some(&kwargs))?;
+    Ok(PyErr::from_value(exc))
 }
 
 /// Runs `f` with the GIL released and maps its error.
@@ -122,6 +143,128 @@ fn run_batch_py<'py>(
     Ok(d)
 }
 
+/// Default of a key as a Python value (None when unset or required).
+fn default_value<'py>(py: Python<'py>, k: &schema::Key) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match k.default {
+        Default::Number(v) if matches!(k.ty, Type::Integer) => {
+            (v as i64).into_pyobject(py)?.into_any()
+        }
+        Default::Number(v) => v.into_pyobject(py)?.into_any(),
+        Default::Text(t) => t.into_pyobject(py)?.into_any(),
+        Default::Required | Default::Unset(_) => py.None().into_bound(py),
+    })
+}
+
+/// A bound of an integer rule as a Python int (u64::MAX for the seed's).
+fn int_bound<'py>(py: Python<'py>, v: f64) -> PyResult<Bound<'py, PyAny>> {
+    Ok(if !v.is_finite() {
+        py.None().into_bound(py)
+    } else if v >= u64::MAX as f64 {
+        u64::MAX.into_pyobject(py)?.into_any()
+    } else {
+        (v as i64).into_pyobject(py)?.into_any()
+    })
+}
+
+/// The config schema (see `rust/schema.rs`): sections, each with its keys,
+/// and the Bouc–Wen presets.
+#[pyfunction(name = "schema")]
+fn schema_py(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let sections = PyList::empty(py);
+    for s in SECTIONS {
+        let keys = PyList::empty(py);
+        for k in s.keys {
+            let d = PyDict::new(py);
+            d.set_item("name", k.name)?;
+            d.set_item("type", k.ty.name())?;
+            if let Type::Choice(c) = k.ty {
+                d.set_item("choices", c.to_vec())?;
+            } else {
+                d.set_item("choices", py.None())?;
+            }
+            let r = PyDict::new(py);
+            if matches!(k.ty, Type::Integer | Type::Integers) {
+                r.set_item("lo", int_bound(py, k.rule.lo)?)?;
+                r.set_item("hi", int_bound(py, k.rule.hi)?)?;
+            } else {
+                r.set_item("lo", k.rule.lo)?;
+                r.set_item("hi", k.rule.hi)?;
+            }
+            r.set_item("lo_open", k.rule.lo_open)?;
+            r.set_item("hi_open", k.rule.hi_open)?;
+            r.set_item("inf_ok", k.rule.inf_ok)?;
+            r.set_item("random_ok", k.rule.random_ok)?;
+            r.set_item("text", k.rule.text())?;
+            d.set_item("rule", r)?;
+            d.set_item("required", matches!(k.default, Default::Required))?;
+            d.set_item("default", default_value(py, k)?)?;
+            let note = match k.default {
+                Default::Unset(n) => Some(n),
+                _ => None,
+            };
+            d.set_item("default_note", note)?;
+            d.set_item("unit", k.unit)?;
+            d.set_item("only", k.only.to_vec())?;
+            d.set_item("core", k.core)?;
+            let role = match k.role {
+                Role::Plain => None,
+                Role::CommandMin => Some("command_min"),
+                Role::CommandMax => Some("command_max"),
+            };
+            d.set_item("role", role)?;
+            d.set_item("doc", k.doc)?;
+            keys.append(d)?;
+        }
+        let sd = PyDict::new(py);
+        sd.set_item("name", s.name)?;
+        sd.set_item("selector", s.selector)?;
+        sd.set_item("in_case", s.in_case)?;
+        sd.set_item("doc", s.doc)?;
+        sd.set_item("keys", keys)?;
+        sections.append(sd)?;
+    }
+    let presets = PyDict::new(py);
+    for (name, values) in BOUC_WEN_PRESETS {
+        let d = PyDict::new(py);
+        for (k, v) in values.iter() {
+            d.set_item(*k, *v)?;
+        }
+        presets.set_item(*name, d)?;
+    }
+    let out = PyDict::new(py);
+    out.set_item("sections", sections)?;
+    out.set_item("presets", presets)?;
+    out.set_item("recorded_columns", schema::RECORDED_COLUMNS.to_vec())?;
+    let measure = PyDict::new(py);
+    for (k, u) in schema::MEASURE_UNITS {
+        measure.set_item(*k, *u)?;
+    }
+    out.set_item("measure_units", measure)?;
+    Ok(out)
+}
+
+/// What the core's damper is for these keys: its command range and unit,
+/// and the viscous coefficient its linear part gives at `command` (default:
+/// the lowest command) — for the tuner's ranges and the FRF's settling bound.
+#[pyfunction(name = "damper_properties")]
+#[pyo3(signature = (options, params, command = None))]
+fn damper_properties_py(
+    py: Python<'_>,
+    options: HashMap<String, String>,
+    params: HashMap<String, f64>,
+    command: Option<f64>,
+) -> PyResult<Bound<'_, PyDict>> {
+    let p = to_params(options, params, None)?;
+    let d = Damper::from_params(&p)?;
+    let cmd = command.unwrap_or(d.cmd_min);
+    let out = PyDict::new(py);
+    out.set_item("command_min", d.cmd_min)?;
+    out.set_item("command_max", d.cmd_max)?;
+    out.set_item("command_unit", d.command_unit())?;
+    out.set_item("linear_damping", d.linear_damping(cmd))?;
+    Ok(out)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -130,5 +273,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_py, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_py, m)?)?;
     m.add_function(wrap_pyfunction!(run_batch_py, m)?)?;
+    m.add_function(wrap_pyfunction!(schema_py, m)?)?;
+    m.add_function(wrap_pyfunction!(damper_properties_py, m)?)?;
     Ok(())
 }

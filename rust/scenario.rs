@@ -2,14 +2,15 @@
 //! the fixed-step loop that ties plant, damper, controller, disturbance and
 //! metrics together.
 
-use crate::controller::{Controller, Measurement};
-use crate::damper::Damper;
+use crate::controller::{Controller, Law, Measurement};
+use crate::damper::{Damper, DamperModel};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
 use crate::integrator::Rk4;
 use crate::metrics::{Metrics, Point, Status, N_METRICS};
 use crate::model::{Mount, Outputs, Plant, StageInput, State, V1, V2, Z1, Z2};
 use crate::params::Params;
+use crate::stability::check_damped_step;
 
 /// |z| beyond this (m) counts as divergence.
 pub const DIVERGENCE_LIMIT: f64 = 1e3;
@@ -91,8 +92,9 @@ pub struct Scenario {
 
 impl Scenario {
     pub fn from_params(p: &Params, seed: u64) -> Result<Self> {
-        let t_end = p.positive("run.t_end")?;
-        let dt = p.positive("run.dt")?;
+        p.check_known()?;
+        let t_end = p.get("run.t_end")?;
+        let dt = p.get("run.dt")?;
         if dt >= t_end {
             return Err(Error::config(
                 "run.dt",
@@ -106,7 +108,7 @@ impl Scenario {
                 "t_end/dt must be at most 1e12 steps",
             ));
         }
-        let t_start_metrics = p.non_negative_or("run.t_start_metrics", 0.0)?;
+        let t_start_metrics = p.get("run.t_start_metrics")?;
         if t_start_metrics >= t_end {
             return Err(Error::config("run.t_start_metrics", "must be < run.t_end"));
         }
@@ -115,10 +117,19 @@ impl Scenario {
         let damper = Damper::from_params(p)?;
         let substeps = damper.substeps(dt)?;
         let controller = Controller::from_params(p, &damper, dt, seed)?;
+        if matches!(damper.model, DamperModel::Viscous) {
+            // A passive damper only ever holds its command; a controlled one
+            // reaches both ends of its range.
+            let held = match &controller.law {
+                Law::Passive { command } => vec![*command],
+                _ => vec![damper.cmd_min, damper.cmd_max],
+            };
+            check_damped_step(&plant, &held, dt)?;
+        }
         let disturbance = Disturbance::from_params(p, seed)?;
         let mut x0 = State::zeros();
         for (i, key) in ["z1", "v1", "z2", "v2"].iter().enumerate() {
-            x0[[Z1, V1, Z2, V2][i]] = p.finite_or(&format!("run.initial_state.{key}"), 0.0)?;
+            x0[[Z1, V1, Z2, V2][i]] = p.get(&format!("run.initial_state.{key}"))?;
         }
         Ok(Scenario {
             mount: Mount { plant, damper },

@@ -1,5 +1,9 @@
-"""Typed stub of the Rust extension `mrsweep._core`."""
+"""Typed stub of the Rust extension `mrsweep._core`.
 
+Every function raises `mrsweep.errors.ConfigError` (a ValueError; its
+subclasses MissingKeyError and UnknownKeyError) with `.key` and `.rule`."""
+
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -13,7 +17,7 @@ def check(
     params: dict[str, float],
     arrays: dict[str, npt.NDArray[np.float64]] | None = None,
 ) -> None:
-    """Build a scenario without running it; ValueError("key: rule") if the core refuses it."""
+    """Build a scenario without running it; ConfigError if the core refuses it."""
 
 def simulate(
     options: dict[str, str],
@@ -22,7 +26,7 @@ def simulate(
     every: int = 1,
     arrays: dict[str, npt.NDArray[np.float64]] | None = None,
 ) -> tuple[dict[str, float | str | int], dict[str, npt.NDArray[np.float64]] | None]:
-    """Run one scenario; `every` = 0 records no trace. Raises ValueError("key: rule")."""
+    """Run one scenario; `every` = 0 records no trace. Raises ConfigError."""
 
 def run_batch(
     options: dict[str, str],
@@ -33,3 +37,17 @@ def run_batch(
 ) -> dict[str, npt.NDArray[np.float64] | npt.NDArray[np.uint8] | int]:
     """Run a chunk with the GIL released: metric columns, `status` codes
     (0 ok, 1 diverged), `diverged_at`, and the total `steps`."""
+
+def schema() -> dict[str, Any]:
+    """The config schema of `rust/schema.rs`: `sections` (each with `name`,
+    `selector`, `in_case`, `doc` and `keys`: `name`, `type`, `choices`,
+    `rule`, `required`, `default`, `default_note`, `unit`, `only`, `core`,
+    `role`, `doc`), the Bouc–Wen `presets`, `recorded_columns` and
+    `measure_units`."""
+
+def damper_properties(
+    options: dict[str, str], params: dict[str, float], command: float | None = None
+) -> dict[str, float | str]:
+    """The damper of these keys: `command_min`, `command_max`, `command_unit`,
+    and `linear_damping` (N·s/m of its linear part at `command`, default the
+    lowest command)."""

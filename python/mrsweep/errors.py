@@ -1,4 +1,8 @@
-"""Exceptions and warnings a user of mrsweep sees."""
+"""Exceptions and warnings a user of mrsweep sees.
+
+The Rust core raises these same classes (``rust/python.rs``): one class per
+error kind, every one a :class:`ConfigError` and so a ``ValueError``.
+"""
 
 from __future__ import annotations
 
@@ -9,18 +13,37 @@ class ConfigError(ValueError):
     ``key`` is the dotted path of the offending key (``"plant.m1"``,
     ``"case.pid.controller.kp"``, ``"disturbance.harmonics.0.freq_hz"``), or ``""``
     for a problem with the whole file (unreadable, TOML syntax). ``rule`` says
-    what is wrong. ``str(err)`` is ``"key: rule"``.
+    what is wrong. ``case`` names the case the error showed in (None: not
+    case-specific). ``str(err)`` is ``"key: rule"``.
     """
 
-    def __init__(self, key: str, rule: str) -> None:
+    def __init__(self, key: str, rule: str, case: str | None = None) -> None:
         super().__init__(f"{key}: {rule}")
         self.key = key
         self.rule = rule
+        self.case = case
 
-    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str]]:
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, str | None]]:
         # Exceptions pickle their ``args`` by default (here the joined message),
         # which would not rebuild key and rule; joblib/loky workers pickle errors.
-        return (type(self), (self.key, self.rule))
+        return (type(self), (self.key, self.rule, self.case))
+
+
+class MissingKeyError(ConfigError):
+    """A required key is not given."""
+
+
+class UnknownKeyError(ConfigError):
+    """A key no section knows; ``suggestion`` is the nearest known key, if any."""
+
+    def __init__(
+        self, key: str, rule: str, case: str | None = None, suggestion: str | None = None
+    ) -> None:
+        super().__init__(key, rule, case)
+        self.suggestion = suggestion
+
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, str | None, str | None]]:  # type: ignore[override]
+        return (type(self), (self.key, self.rule, self.case, self.suggestion))
 
 
 class MrsweepWarning(UserWarning):
