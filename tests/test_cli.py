@@ -383,12 +383,6 @@ def test_delegated_commands(monkeypatch, argv, expect):
         assert seen[k] == v
 
 
-def test_delegated_command_missing(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "mrsweep.frf", None)  # as if the module did not exist
-    assert cli.main(["frf", "c.toml"]) == 2
-    assert "not available" in capsys.readouterr().err
-
-
 def test_delegated_command_adds_its_options(monkeypatch):
     seen = {}
 

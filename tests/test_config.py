@@ -9,6 +9,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import mrsweep
 import numpy as np
 import pytest
 from mrsweep.config import Config, load_config
@@ -191,7 +192,8 @@ MALFORMED = [
         "run.record.scenarios",
         "range",
     ),
-    ("bouc-wen n < 1", valid, _set("damper", {"model": "bouc-wen", "n": 0.5}), "damper.n", ">= 1"),
+    # The core's rule for n (1 <= n <= 64), which the config used to state as ">= 1".
+    ("bouc-wen n < 1", valid, _set("damper", {"model": "bouc-wen", "n": 0.5}), "damper.n", "in [1, 64]"),
     ("duplicate case", with_cases, _set("case.1.name", "passive"), "case[1].name", "duplicate"),
     (
         "case without name",
@@ -216,7 +218,78 @@ MALFORMED = [
     ),
     ("run in a case", with_cases, _set("case.1.run", {"dt": 1e-4}), "case.pid.run", "global"),
     ("case not a list", valid, _set("case", {"name": "x"}), "case", "array of tables"),
+    # Drift cases: rules the config and the core used to state differently.
+    (
+        "typo gets the nearest key",
+        valid,
+        _set("controller.kpp", 1.0),
+        "controller.kpp",
+        "did you mean controller.kp?",
+    ),
+    (
+        "typo in a case",
+        with_cases,
+        _set("case.1.controller.kpp", 1.0),
+        "case.pid.controller.kpp",
+        "did you mean case.pid.controller.kp?",
+    ),
+    ("chirp phase word", valid, _set("disturbance", {
+        "kind": "chirp", "amplitude": 1e-3, "f_start": 0.0, "f_end": 5.0, "phase": "often",
+    }), "disturbance.phase", '"random"'),
+    ("chirp f_end < 0", valid, _set("disturbance", {
+        "kind": "chirp", "amplitude": 1e-3, "f_start": 0.0, "f_end": -5.0,
+    }), "disturbance.f_end", ">= 0"),
+    ("shock amplitude < 0", valid, _set("disturbance", {
+        "kind": "shock", "amplitude": -1e-3, "duration": 0.1,
+    }), "disturbance.amplitude", ">= 0"),
+    ("bouc-wen c0a < 0", valid, _set("damper", {"model": "bouc-wen", "c0a": -1.0}), "damper.c0a", ">= 0"),
+    ("bouc-wen n > 64", valid, _set("damper", {"model": "bouc-wen", "n": 65.0}), "damper.n", "in [1, 64]"),
+    (
+        "v_ref is bouc-wen's",
+        valid,
+        _set("damper", {"model": "bouc-wen", "v_ref": 0.0}),
+        "damper.v_ref",
+        "> 0",
+    ),
+    (
+        "passive bouc-wen command beyond the preset's v_max",
+        valid,
+        _seq(_set("damper", {"model": "bouc-wen"}), _set("controller.command", 3.0)),
+        "controller.command",
+        "[0.0, 2.25] V",
+    ),
+    (
+        "harmonic typo",
+        valid,
+        _set("disturbance", {
+            "kind": "multi-harmonic",
+            "harmonics": [{"amplitude": 0.01, "freq_hz": 2.0, "phse": 1.0}],
+        }),
+        "disturbance.harmonics.0.phse",
+        "did you mean disturbance.harmonics.0.phase?",
+    ),
 ]
+
+
+#: Values the core always accepted and the config used to refuse.
+NOW_VALID = [
+    ("harmonic phase random", {"kind": "harmonic", "amplitude": 0.01, "freq_hz": 2.0, "phase": "random"}),
+    ("chirp phase random", {
+        "kind": "chirp", "amplitude": 1e-3, "f_start": 1.0, "f_end": 5.0, "phase": "random",
+    }),
+    ("chirp from 0 Hz", {"kind": "chirp", "amplitude": 1e-3, "f_start": 0.0, "f_end": 5.0}),
+    ("chirp down to 0 Hz", {"kind": "chirp", "amplitude": 1e-3, "f_start": 5.0, "f_end": 0.0}),
+]
+
+
+@pytest.mark.parametrize(("dist",), [pytest.param(d, id=i) for i, d in NOW_VALID])
+def test_core_rules_accepted(dist: dict[str, Any]) -> None:
+    d = valid()
+    d["disturbance"] = dist
+    cfg = load_config(d)
+    assert cfg.resolved["case"][0]["disturbance"]["kind"] == dist["kind"]
+    m = mrsweep.simulate(cfg, every=0).metrics
+    assert m["status"] == "ok"
 
 
 @pytest.mark.parametrize(

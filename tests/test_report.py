@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from mrsweep.cli import main as cli_main
 from mrsweep.errors import ConfigError
-from mrsweep.report import _case_infos, analytic_transmissibility, harmonic_sweep, make_report
+from mrsweep.report import _case_infos, _group_frf, analytic_transmissibility, make_report
 from mrsweep.runner import read_results, sweep
 
 DIST = {"kind": "uniform-random", "amplitude": 1e-3, "sample_hz": 10.0}
@@ -197,7 +197,7 @@ def test_time_history_replays_the_reported_scenario(run):
     assert res.metrics["z2_abs_integral"] == row["z2_abs_integral"]
 
 
-def test_harmonic_sweep_matches_the_linear_analytic_curve():
+def test_report_frf_matches_the_linear_analytic_curve():
     cfg_dict = {
         **CONFIG,
         "case": [CONFIG["case"][0]],
@@ -205,8 +205,8 @@ def test_harmonic_sweep_matches_the_linear_analytic_curve():
     }
     cfg = mrsweep.load_config(cfg_dict)
     info = _case_infos(cfg)[0]
-    f = np.array([1.5, 5.0, 12.0])
-    got = harmonic_sweep(info, cfg, f, 1e-3)
+    curves, _ = _group_frf(cfg, [info.name], (1.5, 12.0), 3, {info.name: info})
+    f, got = curves[info.name]
     want = analytic_transmissibility(f, 50.0, 500.0, 2e6, 2e5, 2e3, 2000.0)
     np.testing.assert_allclose(got, want, rtol=0.02)
 

@@ -71,7 +71,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mrsweep import _core
 from mrsweep.config import Config, load_config
+from mrsweep.config.schema import specs
 from mrsweep.errors import ConfigError, MrsweepWarning
 
 #: Base amplitude (m) when the config gives none.
@@ -123,21 +125,14 @@ def _state_matrix(m1: float, m2: float, c1: float, c2: float, b1: float, b2: flo
 
 
 def _least_damping(params: Mapping[str, float], options: Mapping[str, str]) -> float:
-    """β2 (N·s/m) the damper gives at the least: the settling bound's damping."""
-    model = options.get("damper.model", "viscous")
-    beta2 = float(params.get("damper.beta2", 0.0))
-    if model == "viscous":
-        if options.get("controller.law", "passive") == "passive":
-            b = params.get("controller.command", params.get("damper.beta_min", 0.0))
-        else:
-            b = params.get("damper.beta_min", 0.0)
-        return max(float(b), 0.0) if math.isfinite(b) else 0.0
-    if model == "bingham":
-        return float(params.get("damper.c0", 0.0)) + beta2
-    c0a = float(params.get("damper.c0a", 2100.0))
-    c1a = float(params.get("damper.c1a", 28300.0))
-    series = c0a * c1a / (c0a + c1a) if c0a + c1a > 0 else 0.0
-    return series + beta2
+    """β2 (N·s/m) the damper gives at the least: the settling bound's damping
+    (the core's linear part of the damper at its passive command, else at its
+    lowest command)."""
+    command = params.get("controller.command") if "command" in specs(
+        "controller", options.get("controller.law", "passive")
+    ) else None
+    props = _core.damper_properties(dict(options), dict(params), command)
+    return float(props["linear_damping"])
 
 
 def _decay_rate(params: Mapping[str, float], options: Mapping[str, str]) -> tuple[float, float]:

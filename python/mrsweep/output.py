@@ -38,6 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mrsweep import _core
+from mrsweep.config import schema
 from mrsweep.errors import ConfigError, MrsweepWarning
 
 if TYPE_CHECKING:
@@ -52,6 +53,8 @@ MANIFEST_FORMAT = 1
 
 METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
 METRIC_UNITS: dict[str, str] = dict(zip(_core.METRIC_NAMES, _core.METRIC_UNITS))
+#: The metric a summary, report or tuner minimises unless told otherwise.
+DEFAULT_OBJECTIVE = "z2_abs_integral"
 STATUS_NAMES: tuple[str, ...] = ("ok", "diverged")
 ID_COLUMNS: tuple[str, ...] = ("scenario_id", "case", "point_id", "replicate", "seed")
 
@@ -61,139 +64,9 @@ _TRACE_RE = re.compile(r"^scenario-(\d+)\.parquet$")
 
 # ---------------------------------------------------------------- units
 
-#: Units of swept keys, by section and last path component.
-_UNITS: dict[str, dict[str, str]] = {
-    "run": {
-        "t_end": "s",
-        "dt": "s",
-        "t_start_metrics": "s",
-        "z1": "m",
-        "v1": "m/s",
-        "z2": "m",
-        "v2": "m/s",
-    },
-    "plant": {
-        "m1": "kg",
-        "m2": "kg",
-        "c1": "N/m",
-        "c2": "N/m",
-        "beta1": "N*s/m",
-        "gravity": "m/s^2",
-    },
-    "damper": {
-        "beta_min": "N*s/m",
-        "beta_max": "N*s/m",
-        "beta2": "N*s/m",
-        "tau": "s",
-        "c0": "N*s/m",
-        "fy0": "N",
-        "fy_gain": "N/A",
-        "i_max": "A",
-        "v_eps": "m/s",
-        "v_max": "V",
-        "c0a": "N*s/m",
-        "c0b": "N*s/(m*V)",
-        "k0": "N/m",
-        "c1a": "N*s/m",
-        "c1b": "N*s/(m*V)",
-        "k1": "N/m",
-        "x0": "m",
-        "alpha_a": "N/m",
-        "alpha_b": "N/(m*V)",
-        "gamma": "1/m^2",
-        "beta": "1/m^2",
-        "a": "1",
-        "n": "1",
-        "eta": "1/s",
-    },
-    "controller": {
-        "rate_hz": "Hz",
-        "delay": "s",
-        "n": "rad/s",
-        "kb": "1/s",
-        "alpha": "1",
-    },
-    "disturbance": {
-        "amplitude": "m",
-        "freq_hz": "Hz",
-        "phase": "rad",
-        "rms": "m",
-        "f_lo": "Hz",
-        "f_hi": "Hz",
-        "n_components": "1",
-        "sample_hz": "Hz",
-        "duration": "s",
-        "start": "s",
-        "height": "m",
-        "length": "m",
-        "speed": "m/s",
-        "f_start": "Hz",
-        "f_end": "Hz",
-    },
-}
-#: Base-unit exponents of the damper command and of the measured signal.
-_COMMAND_UNITS: dict[str, dict[str, int]] = {
-    "viscous": {"N": 1, "s": 1, "m": -1},
-    "bingham": {"A": 1},
-    "bouc-wen": {"V": 1},
-}
-_MEASURE_UNITS: dict[str, dict[str, int]] = {
-    "z2": {"m": 1},
-    "z2-z0": {"m": 1},
-    "v2": {"m": 1, "s": -1},
-    "a2": {"m": 1, "s": -2},
-}
-_UNIT_ORDER = ("N", "A", "V", "s", "m")
-
-
-def _render(exp: Mapping[str, int]) -> str:
-    """{"N": 1, "s": 2, "m": -2} -> "N*s^2/m^2"."""
-
-    def part(u: str, e: int) -> str:
-        return u if e == 1 else f"{u}^{e}"
-
-    num = [part(u, exp[u]) for u in _UNIT_ORDER if exp.get(u, 0) > 0]
-    den = [part(u, -exp[u]) for u in _UNIT_ORDER if exp.get(u, 0) < 0]
-    text = "*".join(num) or "1"
-    if den:
-        text += "/" + (den[0] if len(den) == 1 else "(" + "*".join(den) + ")")
-    return text
-
-
-def _times(*units: Mapping[str, int], sign: tuple[int, ...]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for u, sg in zip(units, sign):
-        for k, e in u.items():
-            out[k] = out.get(k, 0) + sg * e
-    return out
-
-
 def command_unit(options: Mapping[str, str]) -> str:
-    model = options.get("damper.model", "viscous")
-    return _render(_COMMAND_UNITS[model]) if model in _COMMAND_UNITS else "command"
-
-
-def _case_unit(key: str, options: Mapping[str, str]) -> str:
-    """Unit of a controller key that depends on the damper command and the measure."""
-    leaf = key.rsplit(".", 1)[-1]
-    cmd = _COMMAND_UNITS.get(options.get("damper.model", "viscous"))
-    meas = _MEASURE_UNITS.get(options.get("controller.measure", "z2"), {"m": 1})
-    if cmd is None:
-        return ""
-    sec = {"s": 1}
-    if leaf in ("bias", "command"):
-        return _render(cmd)
-    if leaf == "sensor_noise_rms":
-        return _render(meas)
-    if leaf == "kp":
-        return _render(_times(cmd, meas, sign=(1, -1)))
-    if leaf == "ki":
-        return _render(_times(cmd, meas, sec, sign=(1, -1, -1)))
-    if leaf == "kd":
-        return _render(_times(cmd, meas, sec, sign=(1, -1, 1)))
-    if leaf in ("c_sky", "c_ground"):  # command per unit of absolute/relative velocity
-        return _render(_times(cmd, {"m": 1, "s": -1}, sign=(1, -1)))
-    return ""
+    """The damper's command unit (the core's, for the case's model)."""
+    return schema.command_unit(options) or "command"
 
 
 def _agreed(values: set[str]) -> str:
@@ -206,15 +79,9 @@ def key_unit(key: str, cases: Iterable[Any] = ()) -> str:
     Controller gains depend on the damper's command unit and the measured
     signal; the cases that have the key decide (\"\" if they disagree).
     """
-    section, _, rest = key.partition(".")
-    leaf = rest.rsplit(".", 1)[-1]
-    unit = _UNITS.get(section, {}).get(leaf)
-    if unit is not None:
-        return unit
-    if section == "controller":
-        found = {_case_unit(key, c.options) for c in cases if key in c.params}
-        return _agreed(found or {_case_unit(key, {})})
-    return ""
+    cases = list(cases)
+    found = {schema.key_unit_in(key, c.options) for c in cases if key in c.params}
+    return _agreed(found or {schema.key_unit_in(key, {})})
 
 
 def metric_units(cases: Iterable[Any] = ()) -> dict[str, str]:
@@ -655,7 +522,7 @@ class Summary:
     manifest: dict[str, Any]
 
 
-def summarize(root: Path, objective: str = "z2_abs_integral") -> Summary:
+def summarize(root: Path, objective: str = DEFAULT_OBJECTIVE) -> Summary:
     """Counts and the best scenario (lowest ``objective`` among "ok" ones), read
     part by part so memory stays flat."""
     if objective not in METRIC_NAMES:

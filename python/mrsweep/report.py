@@ -57,9 +57,10 @@ import numpy as np
 import pandas as pd
 
 from mrsweep.errors import ConfigError, MrsweepWarning
-from mrsweep.frf import analytic_transmissibility
+from mrsweep.frf import analytic_transmissibility, frequency_response
+from mrsweep.output import DEFAULT_OBJECTIVE
 
-OBJECTIVE = "z2_abs_integral"
+OBJECTIVE = DEFAULT_OBJECTIVE
 STUDY_RATIOS = {"27.7x (2.94 / 0.1062)": 2.94 / 0.1062, "18x (the study's conclusion)": 18.0}
 QUANTILES = (0.05, 0.5, 0.95)
 #: Frequencies of the harmonic sweep (Hz) and its length in periods.
@@ -656,52 +657,6 @@ def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str
     return files
 
 
-def harmonic_sweep(info: CaseInfo, cfg: Any, freqs: np.ndarray, amplitude: float) -> np.ndarray:
-    """z2_rms / z0_rms of the case under harmonic base motion (its nonlinear
-    model, controller included), steady state: each frequency runs
-    max(3 s, 30 periods) and is measured over the second half."""
-    from mrsweep import _core
-
-    opts = {k: v for k, v in info.options.items() if not k.startswith("disturbance.")}
-    opts["disturbance.kind"] = "harmonic"
-    base = {k: v for k, v in info.params.items() if not k.startswith("disturbance.")}
-    base["disturbance.amplitude"] = float(amplitude)
-    base["disturbance.phase"] = 0.0
-    dt = base["run.dt"]
-    out = np.full(len(freqs), np.nan)
-    for i, f in enumerate(freqs):
-        t_end = max(3.0, 30.0 / f)
-        p = dict(
-            base,
-            **{
-                "disturbance.freq_hz": float(f),
-                "run.t_end": t_end,
-                "run.t_start_metrics": math.floor(t_end / 2 * f) / f
-                if f * t_end > 4
-                else t_end / 2,
-            },
-        )
-        if p["run.t_start_metrics"] >= t_end - dt:
-            p["run.t_start_metrics"] = t_end / 2
-        res = _core.run_batch(opts, p, {}, np.array([0], dtype=np.uint64))
-        if int(res["status"][0]) == 0:
-            out[i] = float(res["transmissibility"][0])
-    return out
-
-
-def _frf_amplitude(info: CaseInfo) -> float:
-    p = info.params
-    for k, scale in (
-        ("disturbance.amplitude", 1.0),
-        ("disturbance.rms", math.sqrt(2.0)),
-        ("disturbance.height", 0.5),
-    ):
-        v = p.get(k)
-        if v:
-            return abs(v) * scale
-    return 1e-3
-
-
 def _group_frf(
     cfg: Any,
     names: list[str],
@@ -709,49 +664,39 @@ def _group_frf(
     points: int,
     infos: dict[str, CaseInfo],
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], str]:
-    """Transmissibility per case: ``mrsweep.frf.frequency_response`` when that
-    module is there (one replicate, a settling horizon capped at
-    FRF_MAX_HORIZON s), else :func:`harmonic_sweep`. Returns the curves and a
-    note on the amplitude used."""
+    """Transmissibility per case: ``mrsweep.frf.frequency_response`` (one
+    replicate, a settling horizon capped at FRF_MAX_HORIZON s). Returns the
+    curves and a note on the amplitude used."""
+    res = _restore_floats(json.loads(json.dumps(cfg.resolved, default=_json_default)))
+    res["run"]["replications"] = 1
+    res["run"].pop("record", None)
+    res["run"].pop("chunk_size", None)
+    res["case"] = [c for c in res["case"] if c["name"] in names]
     try:
-        from mrsweep import frf
-    except ImportError:
-        frf = None
-    if frf is not None:
-        res = _restore_floats(json.loads(json.dumps(cfg.resolved, default=_json_default)))
-        res["run"]["replications"] = 1
-        res["run"].pop("record", None)
-        res["run"].pop("chunk_size", None)
-        res["case"] = [c for c in res["case"] if c["name"] in names]
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", MrsweepWarning)
-                frame = frf.frequency_response(
-                    res,
-                    freqs_range[0],
-                    freqs_range[1],
-                    points,
-                    window_periods=FRF_WINDOW_PERIODS,
-                    max_horizon=FRF_MAX_HORIZON,
-                )
-            curves = {}
-            for n in names:
-                sub = frame[frame["case"] == n].sort_values("freq_hz")
-                tr = np.where(sub["status"] == "ok", sub["transmissibility"], np.nan)
-                curves[n] = (sub["freq_hz"].to_numpy(dtype=float), np.asarray(tr, dtype=float))
-            return curves, "mrsweep.frf (steady state; amplitude: the disturbance's, else 1 mm)"
-        except Exception as exc:  # noqa: BLE001 - fall back on the report's own sweep
-            warnings.warn(
-                f"mrsweep.frf failed ({exc}); using the report's harmonic sweep",
-                MrsweepWarning,
-                stacklevel=2,
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MrsweepWarning)
+            frame = frequency_response(
+                res,
+                freqs_range[0],
+                freqs_range[1],
+                points,
+                window_periods=FRF_WINDOW_PERIODS,
+                max_horizon=FRF_MAX_HORIZON,
             )
+        curves = {}
+        for n in names:
+            sub = frame[frame["case"] == n].sort_values("freq_hz")
+            tr = np.where(sub["status"] == "ok", sub["transmissibility"], np.nan)
+            curves[n] = (sub["freq_hz"].to_numpy(dtype=float), np.asarray(tr, dtype=float))
+        return curves, "mrsweep.frf (steady state; amplitude: the disturbance's, else 1 mm)"
+    except Exception as exc:  # noqa: BLE001 - a report goes on without the curves
+        warnings.warn(
+            f"mrsweep.frf failed ({exc}); no transmissibility curves",
+            MrsweepWarning,
+            stacklevel=2,
+        )
     freqs = np.geomspace(*freqs_range, points)
-    amp = _frf_amplitude(infos[names[0]])
-    return (
-        {n: (freqs, harmonic_sweep(infos[n], cfg, freqs, amp)) for n in names},
-        f"harmonic sweep, amplitude {amp * 1e3:.3g} mm",
-    )
+    return {n: (freqs, np.full(points, np.nan)) for n in names}, "mrsweep.frf failed"
 
 
 def _transmissibility(

@@ -9,13 +9,13 @@ from typing import TYPE_CHECKING, Any
 from mrsweep import _core
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError
+from mrsweep.output import METRIC_NAMES
 
 if TYPE_CHECKING:  # pandas costs ~0.3 s to import; `mrsweep run` never needs it
     import pandas as pd
 
-#: Metric columns of SPEC §5, in output order (the Rust core's order).
-METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
-METRIC_UNITS: dict[str, str] = dict(zip(_core.METRIC_NAMES, _core.METRIC_UNITS))
+__all__ = ["METRIC_NAMES", "SimulationResult", "simulate", "write_trace"]
+
 TRACE_UNITS: dict[str, str] = {
     "t": "s",
     "z0": "m",
@@ -30,12 +30,6 @@ TRACE_UNITS: dict[str, str] = {
     "damper_force": "N",
     "f2": "N",
 }
-
-
-def core_error(exc: ValueError, prefix: str = "") -> ConfigError:
-    """The core's ValueError("key: rule") as a ConfigError naming the key."""
-    key, _, rule = str(exc).partition(": ")
-    return ConfigError(prefix + key, rule or str(exc))
 
 
 @dataclass
@@ -80,12 +74,7 @@ def simulate(
     if not 0 <= scenario < cfg.n_scenarios:
         raise ConfigError("scenario", f"must be in [0, {cfg.n_scenarios}), got {scenario}")
     sc = cfg.scenario(scenario)
-    try:
-        metrics, trace = _core.simulate(
-            sc.options, sc.params, int(sc.seed), every, sc.arrays or None
-        )
-    except ValueError as exc:
-        raise core_error(exc) from None
+    metrics, trace = _core.simulate(sc.options, sc.params, int(sc.seed), every, sc.arrays or None)
     import pandas as pd
 
     frame = pd.DataFrame(trace if trace is not None else {c: [] for c in TRACE_UNITS})

@@ -76,8 +76,8 @@ import pandas as pd
 from mrsweep import _core
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.output import DEFAULT_OBJECTIVE, METRIC_UNITS
 
-DEFAULT_OBJECTIVE = "z2_abs_integral"
 DEFAULT_BUDGET = 200
 #: Decades either side of a base value (or a physical scale) in the coarse grid.
 DECADES = 2.0
@@ -124,7 +124,7 @@ class TuneResult:
         return self.base_objective / self.objective if self.objective > 0 else math.inf
 
     def to_toml(self) -> str:
-        unit = dict(zip(_core.METRIC_NAMES, _core.METRIC_UNITS)).get(self.objective_name, "")
+        unit = METRIC_UNITS.get(self.objective_name, "")
         lines = [
             f"# mrsweep tune: best gains for case {self.case!r} of config {self.config_name!r}",
             f"# config hash {self.config_hash}",
@@ -242,12 +242,9 @@ def _plant_scales(case: Any) -> tuple[float, float]:
 
 
 def _command_range(case: Any) -> tuple[float, float]:
-    p, model = case.params, case.options.get("damper.model", "viscous")
-    if model == "viscous":
-        return p.get("damper.beta_min", 0.0), p.get("damper.beta_max", math.inf)
-    if model == "bingham":
-        return 0.0, p.get("damper.i_max", 2.0)
-    return 0.0, p.get("damper.v_max", math.inf)
+    """The damper's command range at the case's base point (the core's)."""
+    props = _core.damper_properties(case.options, case.params)
+    return float(props["command_min"]), float(props["command_max"])
 
 
 def _default_scale(key: str, case: Any) -> float:
