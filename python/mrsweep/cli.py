@@ -26,13 +26,18 @@ EXIT_INTERRUPTED = 130
 
 #: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
 DELEGATED = ("report", "tune", "frf")
-DEFAULT_OBJECTIVE = "z2_abs_integral"
 
 
 def _metric_names() -> tuple[str, ...]:
     from mrsweep.output import METRIC_NAMES
 
     return METRIC_NAMES
+
+
+def _default_objective() -> str:
+    from mrsweep.output import DEFAULT_OBJECTIVE
+
+    return DEFAULT_OBJECTIVE
 
 
 def _err(msg: str) -> None:
@@ -90,6 +95,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     from mrsweep import __version__
 
     metrics = _metric_names()
+    objective = _default_objective()
     p = argparse.ArgumentParser(
         prog="mrsweep",
         description="Monte Carlo sweeps of a two-mass vibration mount with an MR damper.",
@@ -124,9 +130,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     r.add_argument(
         "--objective",
         choices=metrics,
-        default=DEFAULT_OBJECTIVE,
+        default=objective,
         metavar="METRIC",
-        help=f"metric the summary's best scenario minimises (default: {DEFAULT_OBJECTIVE})",
+        help=f"metric the summary's best scenario minimises (default: {objective})",
     )
 
     v = sub.add_parser(
@@ -148,13 +154,13 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     rep.add_argument("dir", metavar="DIR", help="output directory of mrsweep run")
     rep.add_argument("-o", "--output", metavar="OUTDIR", help="where the report goes")
-    rep.add_argument("--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC")
+    rep.add_argument("--objective", choices=metrics, default=objective, metavar="METRIC")
 
     t = sub.add_parser(
         "tune", help="PID gain search over the Monte Carlo disturbances", conflict_handler="resolve"
     )
     t.add_argument("config", metavar="CONFIG")
-    t.add_argument("--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC")
+    t.add_argument("--objective", choices=metrics, default=objective, metavar="METRIC")
     t.add_argument("--budget", type=int, metavar="N", help="number of gain sets to evaluate")
     t.add_argument("-o", "--output", metavar="FILE", help="TOML file for the best gains")
     t.add_argument(
@@ -170,21 +176,22 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     f.add_argument("--points", type=int, metavar="N", help="number of frequencies")
     f.add_argument("-o", "--output", metavar="FILE", help="output file")
 
+    k = sub.add_parser(
+        "keys", help="the config keys: rules, defaults, units, what they are for"
+    )
+    k.add_argument(
+        "section",
+        nargs="?",
+        metavar="SECTION",
+        help="a section (damper), or a model, law or kind (bouc-wen, pid, chirp)",
+    )
+
     if command in DELEGATED:
-        mod = _optional_module(command)
-        hook = getattr(mod, "add_arguments", None) if mod is not None else None
+        mod = importlib.import_module(f"mrsweep.{command}")
+        hook = getattr(mod, "add_arguments", None)
         if callable(hook):
             hook({"report": rep, "tune": t, "frf": f}[command])
     return p
-
-
-def _optional_module(name: str) -> Any:
-    try:
-        return importlib.import_module(f"mrsweep.{name}")
-    except ModuleNotFoundError as e:
-        if e.name == f"mrsweep.{name}":
-            return None
-        raise
 
 
 def _command_of(argv: Sequence[str]) -> str | None:
@@ -263,7 +270,8 @@ def _kept(root: Path) -> str | None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from mrsweep.config import load_config
     from mrsweep.errors import ConfigError
-    from mrsweep.simulation import METRIC_UNITS, simulate, write_trace
+    from mrsweep.output import METRIC_UNITS
+    from mrsweep.simulation import simulate, write_trace
 
     cfg = load_config(args.config)
     if args.output is not None and Path(args.output).suffix not in (".parquet", ".pq", ".csv"):
@@ -321,18 +329,23 @@ def plot_trace(frame: Any, path: Path, title: str = "") -> None:
 
 
 def cmd_delegated(args: argparse.Namespace) -> int:
-    mod = _optional_module(args.command)
-    if mod is None or not callable(getattr(mod, "main", None)):
-        _err(f"the {args.command!r} command is not available in this version of mrsweep")
-        return EXIT_USAGE
+    mod = importlib.import_module(f"mrsweep.{args.command}")
     code = mod.main(args)
     return EXIT_OK if code is None else int(code)
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    from mrsweep.keys import text_table
+
+    sys.stdout.write(text_table(args.section))
+    return EXIT_OK
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": cmd_run,
     "validate": cmd_validate,
     "simulate": cmd_simulate,
+    "keys": cmd_keys,
     **{name: cmd_delegated for name in DELEGATED},
 }
 
