@@ -149,13 +149,6 @@ impl Pid {
 pub const V_EPS: f64 = 1e-6;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SemiActiveKind {
-    Skyhook,
-    Groundhook,
-    Hybrid,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
     Continuous,
     OnOff,
@@ -201,7 +194,6 @@ pub fn groundhook_coefficient(v1: f64, v2: f64, c_ground: f64) -> f64 {
 /// groundhook α = 0 (see the module documentation for the rules).
 #[derive(Debug, Clone)]
 pub struct SemiActive {
-    pub kind: SemiActiveKind,
     pub variant: Variant,
     pub c_sky: f64,
     pub c_ground: f64,
@@ -479,19 +471,15 @@ impl Controller {
 }
 
 fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<SemiActive> {
-    let kind = match law {
-        "skyhook" => SemiActiveKind::Skyhook,
-        "groundhook" => SemiActiveKind::Groundhook,
-        _ => SemiActiveKind::Hybrid,
-    };
     let variant = match p.pick("controller.variant")? {
         "continuous" => Variant::Continuous,
         _ => Variant::OnOff,
     };
-    let alpha = match kind {
-        SemiActiveKind::Skyhook => 1.0,
-        SemiActiveKind::Groundhook => 0.0,
-        SemiActiveKind::Hybrid => p.get("controller.alpha")?,
+    // Skyhook is the hybrid at α = 1, groundhook at α = 0.
+    let alpha = match law {
+        "skyhook" => 1.0,
+        "groundhook" => 0.0,
+        _ => p.get("controller.alpha")?,
     };
     let viscous = matches!(damper.model, DamperModel::Viscous);
     // A gain is needed by the continuous variant, by the native-unit mapping
@@ -515,7 +503,6 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
     let c_sky = gain("controller.c_sky", alpha > 0.0)?;
     let c_ground = gain("controller.c_ground", alpha < 1.0)?;
     Ok(SemiActive {
-        kind,
         variant,
         c_sky,
         c_ground,
@@ -614,7 +601,6 @@ mod tests {
     #[test]
     fn hybrid_blends_the_two_demands() {
         let law = SemiActive {
-            kind: SemiActiveKind::Hybrid,
             variant: Variant::Continuous,
             c_sky: 1000.0,
             c_ground: 3000.0,

@@ -412,19 +412,6 @@ impl Damper {
         }
     }
 
-    /// The same damper with the plant the sub-step rule linearises with.
-    pub fn with_plant(mut self, plant: Option<PlantHint>) -> Self {
-        self.plant = plant;
-        self
-    }
-
-    /// An unbounded or sign-changing coefficient is an active actuator, not
-    /// an MR damper; results say so.
-    pub fn is_idealised(&self) -> bool {
-        matches!(self.model, DamperModel::Viscous)
-            && (self.cmd_min < 0.0 || !self.cmd_max.is_finite())
-    }
-
     /// Clamp a raw controller output to the command range (NaN → cmd_min).
     #[inline(always)]
     pub fn clamp(&self, raw: f64) -> f64 {

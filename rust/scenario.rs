@@ -35,21 +35,6 @@ pub struct Trace {
 }
 
 impl Trace {
-    pub const COLUMNS: [&'static str; 12] = [
-        "t",
-        "z0",
-        "v0",
-        "z1",
-        "v1",
-        "z2",
-        "v2",
-        "a2",
-        "cmd",
-        "beta2",
-        "damper_force",
-        "f2",
-    ];
-
     pub fn columns(&self) -> [(&'static str, &Vec<f64>); 12] {
         [
             ("t", &self.t),
