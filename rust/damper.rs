@@ -267,11 +267,11 @@ impl PlantHint {
     /// itself reports bad ones).
     pub fn from_params(p: &Params) -> Option<Self> {
         Some(PlantHint {
-            m1: p.positive("plant.m1").ok()?,
-            m2: p.positive("plant.m2").ok()?,
-            c1: p.positive("plant.c1").ok()?,
-            c2: p.positive("plant.c2").ok()?,
-            beta1: p.non_negative_or("plant.beta1", 0.0).ok()?,
+            m1: p.get("plant.m1").ok()?,
+            m2: p.get("plant.m2").ok()?,
+            c1: p.get("plant.c1").ok()?,
+            c2: p.get("plant.c2").ok()?,
+            beta1: p.get("plant.beta1").ok()?,
             as_printed: p.opt("plant.equations") == Some("as-printed"),
         })
     }

@@ -108,8 +108,10 @@ impl Plant {
         let b = -(self.m1 * self.c2 + self.m2 * (self.c1 + self.c2));
         let c = self.c1 * self.c2;
         let disc = (b * b - 4.0 * a * c).max(0.0).sqrt();
-        let lo = (-b - disc) / (2.0 * a);
         let hi = (-b + disc) / (2.0 * a);
+        // Vieta (lo·hi = c/a) rather than (−b − disc)/2a, which cancels
+        // catastrophically for widely separated modes.
+        let lo = c / (a * hi);
         (lo.sqrt(), hi.sqrt())
     }
 

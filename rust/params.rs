@@ -62,100 +62,12 @@ impl Params {
         self.nums.insert(key.to_string(), value);
     }
 
-    /// A required number; NaN is always refused (±inf only where a rule allows it).
-    pub fn num(&self, key: &str) -> Result<f64> {
-        match self.nums.get(key) {
-            Some(v) if v.is_nan() => Err(Error::config(key, "must be a number, got NaN")),
-            Some(v) => Ok(*v),
-            None => Err(Error::Missing(key.to_string())),
-        }
-    }
-
-    pub fn num_or(&self, key: &str, default: f64) -> Result<f64> {
-        if self.nums.contains_key(key) {
-            self.num(key)
-        } else {
-            Ok(default)
-        }
-    }
-
     pub fn has(&self, key: &str) -> bool {
         self.nums.contains_key(key) || self.opts.contains_key(key) || self.arrays.contains_key(key)
     }
 
-    /// A finite number.
-    pub fn finite(&self, key: &str) -> Result<f64> {
-        let v = self.num(key)?;
-        if v.is_finite() {
-            Ok(v)
-        } else {
-            Err(Error::config(key, format!("must be finite, got {v}")))
-        }
-    }
-
-    pub fn finite_or(&self, key: &str, default: f64) -> Result<f64> {
-        if self.nums.contains_key(key) {
-            self.finite(key)
-        } else {
-            Ok(default)
-        }
-    }
-
-    /// A finite number > 0.
-    pub fn positive(&self, key: &str) -> Result<f64> {
-        let v = self.finite(key)?;
-        if v > 0.0 {
-            Ok(v)
-        } else {
-            Err(Error::config(key, format!("must be > 0, got {v}")))
-        }
-    }
-
-    /// A finite number > 0 (with a default when absent).
-    pub fn positive_or(&self, key: &str, default: f64) -> Result<f64> {
-        if self.nums.contains_key(key) {
-            self.positive(key)
-        } else {
-            Ok(default)
-        }
-    }
-
-    /// A finite number >= 0 (with a default when absent).
-    pub fn non_negative_or(&self, key: &str, default: f64) -> Result<f64> {
-        let v = self.finite_or(key, default)?;
-        if v >= 0.0 {
-            Ok(v)
-        } else {
-            Err(Error::config(key, format!("must be >= 0, got {v}")))
-        }
-    }
-
     pub fn opt(&self, key: &str) -> Option<&str> {
         self.opts.get(key).map(String::as_str)
-    }
-
-    pub fn opt_or<'a>(&'a self, key: &str, default: &'a str) -> &'a str {
-        self.opt(key).unwrap_or(default)
-    }
-
-    pub fn array(&self, key: &str) -> Result<&[f64]> {
-        self.arrays
-            .get(key)
-            .map(Vec::as_slice)
-            .ok_or_else(|| Error::Missing(key.to_string()))
-    }
-
-    /// An option that must be one of `choices`.
-    pub fn choice<'a>(&'a self, key: &str, default: &'a str, choices: &[&str]) -> Result<&'a str> {
-        let v = self.opt_or(key, default);
-        if choices.contains(&v) {
-            Ok(v)
-        } else {
-            Err(Error::config(
-                key,
-                format!("must be one of {}, got {v:?}", choices.join(", ")),
-            ))
-        }
     }
 }
 

@@ -14,6 +14,7 @@ use crate::batch::run_batch;
 use crate::damper::{Damper, BOUC_WEN_PRESETS};
 use crate::error::Error;
 use crate::metrics::{METRIC_NAMES, METRIC_UNITS};
+use crate::model::{Plant, RK4_STABILITY_LIMIT};
 use crate::params::Params;
 use crate::scenario::{simulate, Scenario};
 use crate::schema::{self, Default, Role, Type, SECTIONS};
@@ -265,6 +266,23 @@ fn damper_properties_py(
     Ok(out)
 }
 
+/// The plant of these keys: its undamped natural frequencies (rad/s,
+/// ascending) and RK4's step limit for the highest.
+#[pyfunction(name = "plant_properties")]
+fn plant_properties_py(
+    py: Python<'_>,
+    options: HashMap<String, String>,
+    params: HashMap<String, f64>,
+) -> PyResult<Bound<'_, PyDict>> {
+    let p = to_params(options, params, None)?;
+    let plant = Plant::from_params(&p)?;
+    let (lo, hi) = plant.natural_frequencies();
+    let out = PyDict::new(py);
+    out.set_item("natural_frequencies", (lo, hi))?;
+    out.set_item("rk4_dt_limit", RK4_STABILITY_LIMIT / hi)?;
+    Ok(out)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -275,5 +293,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_batch_py, m)?)?;
     m.add_function(wrap_pyfunction!(schema_py, m)?)?;
     m.add_function(wrap_pyfunction!(damper_properties_py, m)?)?;
+    m.add_function(wrap_pyfunction!(plant_properties_py, m)?)?;
     Ok(())
 }

@@ -8,6 +8,7 @@ import pickle
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 from mrsweep import _core, keys
 from mrsweep.cli import main
@@ -129,6 +130,19 @@ def test_command_ranges_and_linear_damping_come_from_the_core() -> None:
     viscous = _core.damper_properties({}, {"damper.beta_min": -5.0}, 700.0)
     assert (viscous["command_min"], viscous["command_max"]) == (-5.0, float("inf"))
     assert viscous["linear_damping"] == 700.0
+
+
+@pytest.mark.parametrize(
+    "plant", [(50.0, 500.0, 2e6, 2e5), (10.0, 2.0, 1e4, 2e3), (1.0, 1e3, 1e8, 1.0)]
+)
+def test_plant_natural_frequencies_match_numpy(plant: tuple[float, ...]) -> None:
+    m1, m2, c1, c2 = plant
+    keys_ = {"plant.m1": m1, "plant.m2": m2, "plant.c1": c1, "plant.c2": c2}
+    got = np.array(_core.plant_properties({}, keys_)["natural_frequencies"])
+    k = np.array([[c1 + c2, -c2], [-c2, c2]])
+    want = np.sqrt(np.sort(np.linalg.eigvals(np.diag([1.0 / m1, 1.0 / m2]) @ k).real))
+    # Measured: <= 3e-15 relative (the widely separated third plant included).
+    np.testing.assert_allclose(got, want, rtol=3e-14)
 
 
 def test_the_tuner_takes_the_bouc_wen_range_from_the_preset() -> None:

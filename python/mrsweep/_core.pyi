@@ -45,6 +45,10 @@ def schema() -> dict[str, Any]:
     `role`, `doc`), the Bouc–Wen `presets`, `recorded_columns` and
     `measure_units`."""
 
+def plant_properties(options: dict[str, str], params: dict[str, float]) -> dict[str, Any]:
+    """The plant of these keys: `natural_frequencies` (rad/s, ascending, of
+    the undamped bilateral model) and `rk4_dt_limit` (s)."""
+
 def damper_properties(
     options: dict[str, str], params: dict[str, float], command: float | None = None
 ) -> dict[str, float | str]:

@@ -154,12 +154,10 @@ def _decay_rate(params: Mapping[str, float], options: Mapping[str, str]) -> tupl
 
 
 def natural_frequencies(params: Mapping[str, float]) -> tuple[float, float]:
-    """Undamped natural frequencies (Hz) of the bilateral mount, ascending."""
-    m1, m2, c1, c2 = (params[f"plant.{k}"] for k in ("m1", "m2", "c1", "c2"))
-    k = np.array([[c1 + c2, -c2], [-c2, c2]])
-    w2 = np.linalg.eigvals(np.diag([1.0 / m1, 1.0 / m2]) @ k).real
-    w = np.sqrt(np.sort(np.maximum(w2, 0.0)))
-    return float(w[0] / (2 * np.pi)), float(w[1] / (2 * np.pi))
+    """Undamped natural frequencies (Hz) of the bilateral mount, ascending (the core's)."""
+    plant = {k: v for k, v in params.items() if k.startswith("plant.")}
+    lo, hi = _core.plant_properties({}, plant)["natural_frequencies"]
+    return float(lo / (2 * np.pi)), float(hi / (2 * np.pi))
 
 
 def _check_axis_args(f_min: Any, f_max: Any, points: Any) -> tuple[float, float, int]:

@@ -228,11 +228,9 @@ def _error_scale(case: Any) -> float:
 def _plant_scales(case: Any) -> tuple[float, float]:
     """(coefficient scale U, first natural frequency ω1 rad/s)."""
     p = case.params
-    m1, m2, c1, c2 = (p.get(f"plant.{k}", math.nan) for k in ("m1", "m2", "c1", "c2"))
-    a = m1 * m2
-    b = -(m1 * c2 + m2 * (c1 + c2))
-    c = c1 * c2
-    w1 = math.sqrt(max((-b - math.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a), 1e-12))
+    m2, c2 = p.get("plant.m2", math.nan), p.get("plant.c2", math.nan)
+    plant = {k: v for k, v in p.items() if k.startswith("plant.")}
+    w1 = max(_core.plant_properties({}, plant)["natural_frequencies"][0], 1e-6)
     lo, hi = _command_range(case)
     if case.options.get("damper.model", "viscous") == "viscous":
         u = hi - lo if math.isfinite(hi - lo) and hi > lo else 2.0 * math.sqrt(c2 * m2)
