@@ -37,6 +37,17 @@ Groups and the ratio
     with several grid points is summarised at its best point (lowest median
     objective) — its other points are in ``summary.json`` and the heatmap.
 
+Confidence (``summary.json`` ``confidence`` per case, and the figures)
+    Per case, at its reported point, for each reported metric: the mean with
+    its Monte Carlo standard error, order-statistic intervals on the 5 % and
+    95 % quantiles, and the replications needed for a relative standard error
+    of ``precision`` (default 1 %, ``--precision``); per ratio, paired
+    bootstrap intervals on the median per-replicate ratio and on the ratio of
+    means (see :mod:`mrsweep.stats`). Intervals are 95 %. Under ``[design]``
+    a report point is a grid point: its samples are the design rows times the
+    replicates, paired across cases by (design row, replicate); of a Saltelli
+    design only its A and B rows (independent draws; the others repeat them).
+
 Statistics are over the scenarios that finished "ok"; the diverged count is
 given alongside (a diverged scenario has no metrics).  Quantiles are numpy's
 default (linear interpolation), as pandas' ``quantile``.
@@ -56,13 +67,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mrsweep import stats
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.frf import analytic_transmissibility, frequency_response
-from mrsweep.output import DEFAULT_OBJECTIVE
+from mrsweep.output import DEFAULT_OBJECTIVE, check_dir_target
 
 OBJECTIVE = DEFAULT_OBJECTIVE
 STUDY_RATIOS = {"27.7x (2.94 / 0.1062)": 2.94 / 0.1062, "18x (the study's conclusion)": 18.0}
 QUANTILES = (0.05, 0.5, 0.95)
+#: Relative standard error the "replications needed" figure aims at.
+PRECISION = 0.01
 #: Frequencies of the harmonic sweep (Hz) and its length in periods.
 FRF_POINTS = 30
 FRF_RANGE = (1.0, 60.0)
@@ -133,7 +147,7 @@ def _slug(name: str) -> str:
 # ---------------------------------------------------------------- loading
 
 
-def _load(run_dir: Path) -> tuple[dict[str, Any], Any, pd.DataFrame]:
+def _load(run_dir: Path, allow_partial: bool = False) -> tuple[dict[str, Any], Any, pd.DataFrame]:
     from mrsweep.config import load_config
     from mrsweep.output import read_manifest
     from mrsweep.runner import read_results
@@ -144,7 +158,18 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], Any, pd.DataFrame]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MrsweepWarning)
         cfg = load_config(_restore_floats(manifest["config"]))
-        df = read_results(run_dir)
+        df = read_results(run_dir, allow_partial=allow_partial)
+    if cfg.design is not None:  # a point is a grid point; its samples: design rows x replicates
+        n = cfg.design.n_rows
+        row = df["point_id"] % n
+        if cfg.design.method == "saltelli":  # the A and B rows only: independent draws
+            d2 = len(cfg.design.keys) + 2
+            keep = (row % d2 == 0) | (row % d2 == d2 - 1)
+            counts = {"scenarios": len(df), "diverged": int((df["status"] != "ok").sum())}
+            df, row = df[keep].reset_index(drop=True), row[keep].reset_index(drop=True)
+            df.attrs.update(counts)  # the whole run's, for the summary
+        df["replicate"] = row * cfg.replications + df["replicate"]
+        df["point_id"] = df["point_id"] // n
     if manifest.get("config_hash") not in (None, cfg.hash):
         warnings.warn(
             f"{str(run_dir)!r}: the manifest's config hash differs from its config's "
@@ -209,6 +234,14 @@ def _case_infos(cfg: Any) -> list[CaseInfo]:
     return infos
 
 
+def _design_samples(cfg: Any) -> int:
+    """Design rows a report point pools (a Saltelli design: its A and B rows)."""
+    d = cfg.design
+    if d is None:
+        return 1
+    return 2 * d.n if d.method == "saltelli" else d.n_rows
+
+
 def _reference(infos: list[CaseInfo]) -> CaseInfo | None:
     passive = [c for c in infos if c.passive and len(c.grid_axes) == 0]
     for c in passive:
@@ -245,12 +278,18 @@ def _by_replicate(frame: pd.DataFrame, metric: str) -> pd.Series:
     return ok.set_index("replicate")[metric]
 
 
-def _ratio(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> np.ndarray:
-    """Per replicate: reference / case, where both finished ok."""
+def _pairs(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """Reference and case values replicate by replicate, where both finished ok."""
     a = _by_replicate(ref, metric)
     b = _by_replicate(frame, metric)
     common = a.index.intersection(b.index)
-    r = a.loc[common].to_numpy(dtype=float) / b.loc[common].to_numpy(dtype=float)
+    return a.loc[common].to_numpy(dtype=float), b.loc[common].to_numpy(dtype=float)
+
+
+def _ratio(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> np.ndarray:
+    """Per replicate: reference / case, where both finished ok."""
+    a, b = _pairs(ref, frame, metric)
+    r = a / b
     return r[np.isfinite(r)]
 
 
@@ -268,8 +307,11 @@ def _point_stats(frame: pd.DataFrame, objective: str, info: CaseInfo) -> dict[st
     return out
 
 
-def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[str, Any]:
+def summarise(
+    cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE, precision: float = PRECISION
+) -> dict[str, Any]:
     """Everything ``summary.json`` holds (see the module docstring)."""
+    per_rep = _design_samples(cfg)
     infos = _case_infos(cfg)
     groups: dict[str, list[CaseInfo]] = {}
     for c in infos:
@@ -325,6 +367,21 @@ def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[st
             entry["ratio_vs_best_passive"] = (
                 _quantiles(_ratio(best_frame, frame, objective)) if best_frame is not None else None
             )
+            ok = frame["status"] == "ok"
+            entry["confidence"] = {
+                m: stats.confidence(
+                    frame.loc[ok, m].to_numpy(), precision, samples_per_replication=per_rep
+                )
+                for m in dict.fromkeys([OBJECTIVE, "z2_peak", objective])
+            }
+            for label, other, of in (
+                ("reference", ref_frame, ref),
+                ("best_passive", best_frame, best_passive),
+            ):
+                if other is not None and of is not None and of.name != c.name:
+                    entry[f"ratio_vs_{label}_ci"] = stats.paired_ratio(
+                        *_pairs(other, frame, objective)
+                    )
             if len(points) > 1:
                 entry["grid"] = points
             cases.append(entry)
@@ -333,8 +390,11 @@ def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[st
         "config_hash": cfg.hash,
         "objective": objective,
         "replications": cfg.replications,
-        "scenarios": len(df),
-        "diverged": int((df["status"] != "ok").sum()),
+        "design_rows": per_rep if cfg.design is not None else None,  # used per point
+        "precision": precision,
+        "confidence_level": stats.CONFIDENCE,
+        "scenarios": df.attrs.get("scenarios", len(df)),
+        "diverged": df.attrs.get("diverged", int((df["status"] != "ok").sum())),
         "study": {
             "passive": 2.94,
             "controlled": 0.1062,
@@ -355,15 +415,24 @@ def summarise(cfg: Any, df: pd.DataFrame, objective: str = OBJECTIVE) -> dict[st
 # ---------------------------------------------------------------- summary.md
 
 
-def _band(q: dict[str, float] | None) -> str:
+def _band(q: dict[str, float] | None, scale: float = 1.0) -> str:
     if not q or not q.get("n"):
         return "–"
-    return f"{_fmt(q['median'])} [{_fmt(q['p05'])}, {_fmt(q['p95'])}]"
+    return f"{_fmt(q['median'] * scale)} [{_fmt(q['p05'] * scale)}, {_fmt(q['p95'] * scale)}]"
+
+
+#: summary.md shows displacements in mm (as the README does); summary.json keeps SI.
+MM = 1e3
+#: The study's headline numbers belong to its own config (examples/paper.toml) only.
+STUDY_NAME = "paper"
 
 
 def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[str]]) -> None:
     obj = summary["objective"]
-    lines = [
+    lines = []
+    if summary.get("partial"):
+        lines += [f"**{summary['partial']}**", ""]
+    lines += [
         f"# mrsweep report: {summary['name']}",
         "",
         (
@@ -379,9 +448,13 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             f"Objective for the ratios and for choosing a swept case's reported point: `{obj}`."
         ),
         "",
-        f"The study: total displacement 2.94 -> 0.1062, i.e. {2.94 / 0.1062:.1f}x (its conclusion says 18x).",
-        "",
     ]
+    if summary["name"] == STUDY_NAME:
+        lines += [
+            ("The study: total displacement 2.94 -> 0.1062, i.e. "
+            f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."),
+            "",
+        ]
     for g, meta in summary["groups"].items():
         rows = [c for c in summary["cases"] if c["group"] == g]
         ref = meta["reference"]
@@ -392,7 +465,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             f"Reference (passive): `{ref}`; best passive: `{bp}`.",
             "",
             (
-                "| case | law | damper | n | ok | diverged | z2_abs_integral (m·s) | z2_peak (m) "
+                "| case | law | damper | n | ok | diverged | z2_abs_integral (mm·s) | z2_peak (mm) "
                 f"| ratio vs `{ref}` | ratio vs best passive |"
             ),
             "|---|---|---|---:|---:|---:|---|---|---|---|",
@@ -404,10 +477,11 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
                 name += f" (best of {c['points']} points: {sw})"
             lines.append(
                 f"| {name} | {c['law']} | {c['damper']} | {c['point_count']} | {c['point_ok']} | "
-                f"{c['point_diverged']} | {_band(c[OBJECTIVE])} | {_band(c['z2_peak'])} | "
+                f"{c['point_diverged']} | {_band(c[OBJECTIVE], MM)} | {_band(c['z2_peak'], MM)} | "
                 f"{_band(c['ratio_vs_reference'])} | {_band(c['ratio_vs_best_passive'])} |"
             )
         lines.append("")
+        lines += _confidence_table(rows, obj, summary.get("precision", PRECISION), ref)
         if obj != OBJECTIVE:
             lines += [f"`{obj}`: " + "; ".join(f"{c['name']} {_band(c[obj])}" for c in rows), ""]
     notes = []
@@ -432,6 +506,44 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             lines += [f"![{f}]({f})" for f in files]
             lines.append("")
     path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def _interval(q: dict[str, Any]) -> str:
+    lo = "–" if q.get("lo") is None else _fmt(q["lo"])
+    hi = "–" if q.get("hi") is None else _fmt(q["hi"])
+    return f"{_fmt(q['value'])} [{lo}, {hi}]"
+
+
+def _confidence_table(
+    rows: list[dict[str, Any]], obj: str, precision: float, ref: Any
+) -> list[str]:
+    """How sure: mean ± SE, quantile intervals, replications for the precision, ratio CI."""
+    out = [
+        (
+            f"How sure (`{obj}`, 95 % intervals): mean ± Monte Carlo standard error; "
+            "5 % and 95 % quantiles with order-statistic intervals (– : too few samples for "
+            f"that bound); replications for a {precision * 100:g} % relative standard error"
+            + (f"; paired bootstrap interval on the ratio of means `{ref}` / case." if ref else ".")
+        ),
+        "",
+        f"| case | mean ± SE | 5 % | 95 % | replications for {precision * 100:g} % | ratio of means |",
+        "|---|---|---|---|---:|---|",
+    ]
+    for c in rows:
+        q = c.get("confidence", {}).get(obj)
+        if not q:
+            continue
+        rel = f" ({q['rel_se'] * 100:.2g} %)" if math.isfinite(q["rel_se"]) else ""
+        need = q["replications_needed"]
+        r = c.get("ratio_vs_reference_ci")
+        ratio = "–"
+        if r and math.isfinite(r["ratio_of_means"]["value"]):
+            ratio = _interval(r["ratio_of_means"])
+        out.append(
+            f"| `{c['name']}` | {_fmt(q['mean'])} ± {_fmt(q['se'])}{rel} | {_interval(q['p05'])} | "
+            f"{_interval(q['p95'])} | {'–' if need is None else need} | {ratio} |"
+        )
+    return out + [""]
 
 
 # ---------------------------------------------------------------- figures
@@ -556,6 +668,11 @@ def _distributions(
             continue
         fig, ax = plt.subplots(figsize=(8, 0.45 * len(data) + 1.5), constrained_layout=True)
         ax.boxplot(data, vert=False, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
+        _draw_confidence(
+            ax,
+            [c for c in rows if c["name"] + ("*" if c["idealised"] else "") in labels],
+            objective,
+        )
         ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=8)
         ax.set_xscale("log")
         ax.invert_yaxis()
@@ -581,6 +698,19 @@ def _distributions(
         if rdata:
             fig, ax = plt.subplots(figsize=(8, 0.45 * len(rdata) + 1.8), constrained_layout=True)
             ax.boxplot(rdata, vert=False, whis=(5, 95), showfliers=False)
+            for i, c in enumerate(
+                c for c in rows if c["name"] + ("*" if c["idealised"] else "") in rlabels
+            ):
+                ci = (c.get("ratio_vs_reference_ci") or {}).get("median_ratio")
+                if ci and math.isfinite(ci["lo"]):
+                    ax.plot(
+                        [ci["lo"], ci["hi"]],
+                        [i + 1.3] * 2,
+                        color="C2",
+                        lw=3,
+                        solid_capstyle="butt",
+                        label="95 % CI of the median ratio" if i == 0 else None,
+                    )
             ax.set_yticks(range(1, len(rlabels) + 1), rlabels, fontsize=8)
             ax.set_xscale("log")
             ax.invert_yaxis()
@@ -600,6 +730,26 @@ def _distributions(
                 name
             )
     return files
+
+
+def _draw_confidence(ax: Any, rows: list[dict[str, Any]], objective: str) -> None:
+    """Over a box plot (row i at y = i + 1): the mean ± 1.96 SE, and the 95 %
+    order-statistic intervals of the 5 % and 95 % quantiles."""
+    for i, c in enumerate(rows):
+        q = c.get("confidence", {}).get(objective)
+        if not q or not math.isfinite(q["mean"]):
+            continue
+        y = i + 1.3
+        half = 1.96 * q["se"] if math.isfinite(q["se"]) else 0.0
+        ax.errorbar(q["mean"], y, xerr=half, fmt="D", color="C3", ms=4, capsize=3,
+                    label="mean ± 1.96 SE" if i == 0 else None)  # fmt: skip
+        for key in ("p05", "p95"):
+            lo, hi = q[key]["lo"], q[key]["hi"]
+            if lo is not None and hi is not None:
+                ax.plot([lo, hi], [y, y], color="C2", lw=3, solid_capstyle="butt",
+                        label="95 % CI of the 5 %, 95 % quantiles" if i == 0 and key == "p05" else None)  # fmt: skip
+    if rows:
+        ax.legend(loc="lower right", fontsize=7)
 
 
 def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str, list[str]]:
@@ -779,22 +929,35 @@ def make_report(
     frf: bool = True,
     frf_points: int = FRF_POINTS,
     frf_range: tuple[float, float] = FRF_RANGE,
+    precision: float = PRECISION,
+    allow_partial: bool = False,
 ) -> Path:
     """Write the report of the run in ``run_dir`` to ``out_dir`` (default
     ``run_dir/report``) and return ``out_dir``. ``frf_points`` frequencies in
-    ``frf_range`` (Hz, log-spaced) make the transmissibility sweep."""
+    ``frf_range`` (Hz, log-spaced) make the transmissibility sweep. A run that
+    is not complete is refused unless ``allow_partial``; then summary.md starts
+    with "partial: N of M scenarios"."""
     from mrsweep import _core
 
     if objective not in _core.METRIC_NAMES:
         raise ConfigError(
             "--objective", f"must be one of {', '.join(_core.METRIC_NAMES)}, got {objective!r}"
         )
+    if not (isinstance(precision, float | int) and 0 < precision < 1):
+        raise ConfigError("--precision", f"must be in (0, 1), got {precision!r}")
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
-    manifest, cfg, df = _load(run_dir)
+    check_dir_target(out, "-o")
+    manifest, cfg, df = _load(run_dir, allow_partial)
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarise(cfg, df, objective)
+    summary = summarise(cfg, df, objective, precision)
     summary["run_status"] = manifest.get("status")
+    n_done = df.attrs.get("scenarios", len(df))  # a Saltelli report pools only some rows
+    if n_done < cfg.n_scenarios:
+        summary["partial"] = (
+            f"partial: {n_done} of {cfg.n_scenarios} scenarios (the run is "
+            f"{manifest.get('status')!r}; every statistic is over the finished scenarios only)"
+        )
     figs: dict[str, list[str]] = {}
     if figures:
         with warnings.catch_warnings():
@@ -825,6 +988,15 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument(
         "--no-frf", action="store_true", help="skip the harmonic sweep (transmissibility)"
     )
+    parser.add_argument(
+        "--precision", type=float, default=PRECISION, metavar="REL",
+        help="relative standard error the 'replications needed' aims at (default 0.01)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="report an unfinished run (summary.md then starts with 'partial: N of M scenarios')",
+    )
 
 
 def main(args: Any) -> int:
@@ -833,6 +1005,8 @@ def main(args: Any) -> int:
         getattr(args, "output", None),
         objective=getattr(args, "objective", None) or OBJECTIVE,
         frf=not getattr(args, "no_frf", False),
+        precision=getattr(args, "precision", PRECISION),
+        allow_partial=getattr(args, "allow_partial", False),
     )
     print(f"report: {out / 'summary.md'}")
     return 0

@@ -158,6 +158,7 @@ class CaseBuilder:
             first_id=0,
             replications=self.ctx.replications,
             run_seed=self.ctx.run_seed,
+            n_design=self.ctx.design.n_rows if self.ctx.design is not None else 1,
         )
         # The resolved case: sections in declaration order, then the defaulted ones.
         sec_order = list(self.src.sections) + [

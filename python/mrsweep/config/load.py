@@ -42,6 +42,7 @@ from mrsweep.config.values import (
     show,
     table,
 )
+from mrsweep.design import Design, parse_design, random_axis_keys
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.grid import Case, Chunk, Scenario, find_case, make_chunk, make_scenario, plan_chunks
 
@@ -188,6 +189,7 @@ class Config:
     record_every: int = field(repr=False)
     chunk_size: int | None = field(repr=False)
     swept_keys: list[str] = field(repr=False)
+    design: Design | None = field(default=None, repr=False)
 
     def case(self, name: str) -> Case:
         for c in self.cases:
@@ -240,6 +242,8 @@ class Config:
                 lines.append(f"    {a.key:<{width}}  {a.describe()}")
             if not c.axes:
                 lines.append("    (no axes)")
+        if self.design is not None:
+            lines.append(self.design.describe())
         lines.append(
             f"total: {self.n_scenarios} scenarios in {len(self.cases)} case{'s' * (len(self.cases) != 1)}"
         )
@@ -340,9 +344,10 @@ def _read_toml(path: Path) -> dict[str, Any]:
 def _build(
     top: dict[str, Any], ctx: LoadContext
 ) -> tuple[Config, list[dict[str, tuple[float, float]]]]:
-    refuse_unknown(top, {*SECTIONS, "case"}, lambda k: k)
+    refuse_unknown(top, {*SECTIONS, "case", "design"}, lambda k: k)
     if "run" not in top:
         raise ConfigError("run", "missing required section [run] (t_end and dt are required)")
+    ctx.design = parse_design(top.get("design"), random_axis_keys(top), _seed_of(top))
     run = run_section(top["run"], ctx)
 
     cases: list[Case] = []
@@ -370,6 +375,8 @@ def _build(
         swept += [a.key for a in c.axes if a.key not in swept]
 
     resolved = {"run": run.resolved, "case": resolved_cases}
+    if ctx.design is not None:
+        resolved["design"] = ctx.design.resolved
     h = hashlib.sha256()
     # Axis order fixes the ids, so it is hashed explicitly: sort_keys would lose it.
     h.update(
@@ -393,5 +400,12 @@ def _build(
         record_every=run.record_every,
         chunk_size=run.chunk_size,
         swept_keys=swept,
+        design=ctx.design,
     )
     return cfg, extents
+
+
+def _seed_of(top: dict[str, Any]) -> int:
+    """run.seed, validated, before [run] is parsed (the design needs it first)."""
+    raw = top["run"].get("seed", 0) if isinstance(top["run"], dict) else 0
+    return parse_int(RUN["seed"], raw, "run.seed")

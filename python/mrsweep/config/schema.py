@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from mrsweep import _core
+from mrsweep.design import DISTRIBUTIONS
 
 #: Bounds that keep a malformed file from allocating the machine away.
 MAX_AXIS_LEN = 10_000_000
@@ -25,7 +26,7 @@ MAX_HARMONICS = 10_000
 MAX_STEPS = 1e12
 #: Random draws are validated this many replicates at a time.
 DRAW_BLOCK = 1 << 20
-AXIS_FORMS = ("linspace", "geomspace", "uniform", "normal")
+AXIS_FORMS = ("linspace", "geomspace", *DISTRIBUTIONS)
 
 SCHEMA: dict[str, Any] = _core.schema()
 

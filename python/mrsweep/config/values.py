@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from mrsweep.config.schema import AXIS_FORMS, DRAW_BLOCK, MAX_AXIS_LEN, REQUIRED, Int, Num, Str
+from mrsweep.design import NEW_DISTRIBUTIONS, Design, parse_distribution
 from mrsweep.errors import ConfigError, UnknownKeyError
 from mrsweep.grid import Axis, draw
 
@@ -57,6 +58,7 @@ class LoadContext:
         self.base_dir = source.parent if source is not None else Path.cwd()
         self.run_seed = 0
         self.replications = 1
+        self.design: Design | None = None
         self.warnings: list[str] = []
         self.files: dict[Path, tuple[dict[str, np.ndarray], str]] = {}
 
@@ -163,8 +165,7 @@ def _parse_num_inner(spec: Num, raw: object, key: str, ctx: LoadContext, path: s
         if len(raw) != 1 or len(forms) != 1:
             raise ConfigError(
                 key,
-                "an axis table must have exactly one of linspace, geomspace, uniform, "
-                f"normal, got {show(raw)}",
+                f"an axis table must have exactly one of {', '.join(AXIS_FORMS)}, got {show(raw)}",
             )
         form = forms[0]
         arg = raw[form]
@@ -183,6 +184,8 @@ def _parse_num_inner(spec: Num, raw: object, key: str, ctx: LoadContext, path: s
                 vals = np.linspace(a, b, n)
             _check_values(spec, vals, key, lambda i: f"{form} value {i}: ")
             return _grid(path, form, vals, {form: [a, b, n]})
+        if form in NEW_DISTRIBUTIONS:
+            return _random(spec, key, path, form, parse_distribution(form, arg, key), ctx)
         if form == "uniform":
             a, b = _finite_pair(arg, key, form, 2, "low, high")
             if a > b:
@@ -207,9 +210,16 @@ def _grid(key: str, kind: str, vals: np.ndarray, declared: object) -> Parsed:
 
 
 def _random(
-    spec: Num, key: str, path: str, kind: str, dist: tuple[float, float], ctx: LoadContext
+    spec: Num, key: str, path: str, kind: str, dist: tuple[float, ...], ctx: LoadContext
 ) -> Parsed:
-    """A per-replicate draw, checked for every replicate at load time."""
+    """A per-replicate draw, checked for every replicate at load time (under
+    [design]: a design column, checked at every design row)."""
+    declared = {kind: list(dist)}
+    if ctx.design is not None:
+        v = ctx.design.values(path, kind, dist)
+        _check_values(spec, v, key, lambda i: f"{kind} value at design row {i}: ")
+        ax = Axis(key=path, kind=kind, dist=dist, declared=declared, design=v)  # type: ignore[arg-type]
+        return Parsed(path, float(v[0]), float(v.min()), float(v.max()), declared, ax)
     lo, hi, base = math.inf, -math.inf, math.nan
     for start in range(0, ctx.replications, DRAW_BLOCK):
         r = np.arange(start, min(start + DRAW_BLOCK, ctx.replications), dtype=np.uint64)
