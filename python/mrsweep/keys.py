@@ -107,7 +107,7 @@ def text_table(word: str | None = None) -> str:
             lines.append(f"  {k.name:<{width}}  {k.doc}{unit}")
             detail = [rule_text(k).replace(" \\| ", " | ")]
             if (d := default_text(k)) != "":
-                detail.append(f"default {d}" if not d.startswith("unset") else d)
+                detail.append(d if d.startswith(("unset", "required")) else f"default {d}")
             if selected is None and (a := _applies(section, k)):
                 detail.append(f"for {a}")
             lines.append(f"  {'':<{width}}  " + "; ".join(detail))
