@@ -702,3 +702,20 @@ def test_describe() -> None:
     text = load_config(d).describe()
     for s in ("'passive'", "'pid'", "plant.m2", "controller.kp", "uniform", "total: 4 scenarios"):
         assert s in text
+
+
+#: The example configs' hashes before the schema moved into the core: a run
+#: started before resumes after (the hash is what --resume compares).
+EXAMPLE_HASHES = {
+    "grid.toml": "3f3915c3b2bd8ca60dd67688c016293f7f699aca60e0cb5642ec4a7764582d51",
+    "paper.toml": "09911213f82b8970782d7103cf115f05d94d930b71eef02f2a704bfad0822d02",
+    "quick.toml": "5f3cd674ffe8d1143a9fe178627cfde6e8ef4049cbd6d020836ee13c34051bca",
+}
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLE_HASHES))
+def test_example_hashes_are_stable(name: str) -> None:
+    path = Path(__file__).resolve().parents[1] / "examples" / name
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MrsweepWarning)
+        assert load_config(path).hash == EXAMPLE_HASHES[name]
