@@ -1,7 +1,7 @@
 //! Cost of each damper model (issue 6): RK4 integration steps per second of
 //! one scenario on the bench plant of issue 5 under the same 15 Hz harmonic
 //! base motion, passive law, for the viscous, bingham and bouc-wen dampers.
-//! A bouc-wen step is several RK4 sub-steps (the count `Damper::substeps`
+//! A bouc-wen step is several RK4 sub-steps (the count `Mount::substeps`
 //! chooses, printed below); throughput counts integration steps of `run.dt`.
 //! Run: cargo bench --bench dampers (ratios in docs/dampers.md)
 

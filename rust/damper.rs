@@ -25,35 +25,19 @@
 //!
 //! # Stiffness and sub-steps
 //!
-//! [`Damper::substeps`] linearises the mount with the damper (plant masses and
-//! springs from the scenario's `plant.*` keys when present, else a prescribed
-//! stroke) at a grid of states that covers what the model can reach: the
-//! command at both ends of its range, the hysteretic variable z over its
-//! invariant bound |z| ≤ (A/(β+γ))^(1/n) (0, half and all of it; the model is
-//! odd, so negative z mirrors), rates ẋ − ẏ of ±`damper.v_ref` (default
-//! 1 m/s) and 0, element 2 in contact and lifted off. It takes the
-//! eigenvalues λ of each Jacobian and returns the smallest number of RK4
-//! sub-steps for which every 1.25·h·λ lies in RK4's stability region
-//! (|1 + q + q²/2 + q³/6 + q⁴/24| ≤ 1); a dt that would need more than 1000 is
-//! refused (`run.dt`). The rule needs a rate scale because z's relaxation
-//! rate grows with |ẋ − ẏ| (≈ n·(β+γ)·z_b·|ẋ − ẏ|, 9.4e4 1/s at 1 m/s for
-//! the Spencer preset); the plant is read only for its masses and springs.
-//! The guard: a Bouc–Wen state with |ẋ − ẏ| beyond 1.25·v_ref (outside what the
-//! rule covers) or |z| beyond three times its bound (which the exact solution
+//! The sub-step rule linearises the whole mount with the damper:
+//! `rust/substeps.rs` ([`crate::model::Mount::substeps`]). The guard: a
+//! Bouc–Wen state with |ẋ − ẏ| beyond 1.25·v_ref (outside what the rule
+//! covers) or |z| beyond three times its bound (which the exact solution
 //! never leaves) makes the force and the damper's derivatives NaN, so the run
 //! stops as "diverged" instead of returning numbers from outside RK4's
 //! stability region; raise `damper.v_ref` for faster strokes. Bingham's
 //! stiffness (its slope fy/v_eps at zero rate) does not grow with the rate.
-//! The last answer is cached per thread (sweeps repeat the same damper).
-
-use std::cell::RefCell;
-
-use nalgebra::{Complex, SMatrix, Schur};
 
 use crate::error::{Error, Result};
-use crate::model::{State, DAMPER0, LAG, STATE_LEN, V1, V2, Z1, Z2};
 use crate::params::Params;
 use crate::select::clamp_to;
+use crate::state::{State, DAMPER0, LAG, Z1, Z2};
 
 /// Bouc–Wen's internal states in the state vector.
 pub const BW_Y: usize = DAMPER0;
@@ -251,32 +235,6 @@ pub enum DamperModel {
     BoucWen(BoucWen),
 }
 
-/// What the sub-step rule needs to know of the plant (bilateral linearisation).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlantHint {
-    pub m1: f64,
-    pub m2: f64,
-    pub c1: f64,
-    pub c2: f64,
-    pub beta1: f64,
-    pub as_printed: bool,
-}
-
-impl PlantHint {
-    /// The scenario's plant keys, if they are all there and valid (the plant
-    /// itself reports bad ones).
-    pub fn from_params(p: &Params) -> Option<Self> {
-        Some(PlantHint {
-            m1: p.get("plant.m1").ok()?,
-            m2: p.get("plant.m2").ok()?,
-            c1: p.get("plant.c1").ok()?,
-            c2: p.get("plant.c2").ok()?,
-            beta1: p.get("plant.beta1").ok()?,
-            as_printed: p.opt("plant.equations") == Some("as-printed"),
-        })
-    }
-}
-
 #[derive(Debug, Clone, PartialEq)]
 pub struct Damper {
     pub model: DamperModel,
@@ -290,8 +248,6 @@ pub struct Damper {
     /// Stroke-rate scale (m/s) the sub-step rule covers (`damper.v_ref`,
     /// bouc-wen only; a rate beyond 1.25·v_ref stops the run as diverged).
     pub v_ref: f64,
-    /// The plant, for the sub-step rule (None: the stroke is prescribed).
-    pub plant: Option<PlantHint>,
     /// Bouc–Wen's guard on |z| (∞ for the other models).
     z_guard: f64,
 }
@@ -335,9 +291,6 @@ impl Damper {
         };
         if let DamperModel::BoucWen(_) = damper.model {
             damper.v_ref = p.get_or("damper.v_ref", DEFAULT_V_REF)?;
-        }
-        if !matches!(damper.model, DamperModel::Viscous) {
-            damper.plant = PlantHint::from_params(p);
         }
         Ok(damper)
     }
@@ -389,7 +342,6 @@ impl Damper {
             inv_tau: if tau > 0.0 { 1.0 / tau } else { 0.0 },
             beta2,
             v_ref: DEFAULT_V_REF,
-            plant: None,
             z_guard,
         }
     }
@@ -416,203 +368,6 @@ impl Damper {
     #[inline(always)]
     pub fn clamp(&self, raw: f64) -> f64 {
         clamp_to(raw, self.cmd_min, self.cmd_max)
-    }
-
-    /// Integration sub-steps per step `dt` this model needs to stay stable:
-    /// the smallest count that puts every sampled eigenvalue of the
-    /// linearised mount + damper (scaled by [`STABILITY_SAFETY`]) inside RK4's
-    /// stability region. More than [`MAX_SUBSTEPS`] is a `run.dt` error.
-    pub fn substeps(&self, dt: f64) -> Result<usize> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(Error::config(
-                "run.dt",
-                format!("must be finite and > 0, got {dt}"),
-            ));
-        }
-        if matches!(self.model, DamperModel::Viscous) {
-            return self.substeps_uncached(dt);
-        }
-        // A sweep builds many scenarios with the same damper and plant (only
-        // gains or disturbances vary): the last answer is kept per thread.
-        thread_local! {
-            static LAST: RefCell<Option<(Damper, u64, Result<usize>)>> = const { RefCell::new(None) };
-        }
-        LAST.with(|last| {
-            if let Some((d, bits, res)) = last.borrow().as_ref() {
-                if *bits == dt.to_bits() && d == self {
-                    return res.clone();
-                }
-            }
-            let res = self.substeps_uncached(dt);
-            *last.borrow_mut() = Some((self.clone(), dt.to_bits(), res.clone()));
-            res
-        })
-    }
-
-    fn substeps_uncached(&self, dt: f64) -> Result<usize> {
-        let eigs = self.stiff_spectrum();
-        let rho = eigs.iter().map(|l| l.norm()).fold(0.0, f64::max) * STABILITY_SAFETY;
-        if rho == 0.0 {
-            return Ok(1);
-        }
-        if !rho.is_finite() {
-            return Err(Error::config(
-                "damper.model",
-                "the damper's linearisation is not finite: no sub-step count can be chosen",
-            ));
-        }
-        let stable = |h: f64| eigs.iter().all(|l| rk4_stable(*l * (h * STABILITY_SAFETY)));
-        // RK4's region lies within |q| < 3, so fewer sub-steps cannot do.
-        let lower = (dt * rho / 3.0).floor().max(1.0);
-        let mut sub = if lower > MAX_SUBSTEPS as f64 {
-            usize::MAX
-        } else {
-            lower as usize
-        };
-        while sub <= MAX_SUBSTEPS && !stable(dt / sub as f64) {
-            sub += 1;
-        }
-        if sub <= MAX_SUBSTEPS {
-            return Ok(sub);
-        }
-        // The largest stable sub-step, by bisection, for the message.
-        let (mut lo, mut hi) = (0.0, dt / MAX_SUBSTEPS as f64);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if stable(mid) {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        let what = match self.model {
-            DamperModel::Viscous => "the viscous damper's lag (damper.tau)".to_string(),
-            DamperModel::Bingham { .. } => "the bingham damper".to_string(),
-            DamperModel::BoucWen(_) => format!(
-                "the bouc-wen damper, covering stroke rates up to damper.v_ref = {} m/s",
-                self.v_ref
-            ),
-        };
-        Err(Error::config(
-            "run.dt",
-            format!(
-                "dt = {dt} s would need about {} RK4 sub-steps for {what} (fastest time scale \
-                 {:.3e} s); at most {MAX_SUBSTEPS} are allowed (rule: every 1.25·h·λ of the \
-                 linearised mount in RK4's stability region): use run.dt <= {:.3e} s",
-                (dt / lo.max(f64::MIN_POSITIVE)).ceil(),
-                STABILITY_SAFETY / rho,
-                lo * MAX_SUBSTEPS as f64,
-            ),
-        ))
-    }
-
-    /// Eigenvalues of the linearised mount + damper over the sampled states
-    /// (only the lag for the viscous damper, whose damped plant the config
-    /// check covers).
-    pub fn stiff_spectrum(&self) -> Vec<Complex<f64>> {
-        let mut eigs = Vec::new();
-        if matches!(self.model, DamperModel::Viscous) {
-            if self.tau > 0.0 {
-                eigs.push(Complex::new(-self.inv_tau, 0.0));
-            }
-            return eigs;
-        }
-        let w = self.v_ref;
-        let zs: Vec<f64> = match &self.model {
-            DamperModel::BoucWen(bw) => {
-                let zb = bw.z_bound();
-                // The model is odd in (x, ẋ, y, z) and the plant linear, so
-                // the mirrored states have the same Jacobian: z >= 0 suffices.
-                vec![0.0, 0.5 * zb, zb]
-            }
-            _ => vec![0.0],
-        };
-        let contacts: &[bool] = if self.plant.is_some() {
-            &[true, false]
-        } else {
-            &[false]
-        };
-        for cmd in [self.cmd_min, self.cmd_max] {
-            for &z in &zs {
-                for rate in [-w, 0.0, w] {
-                    // Bouc–Wen: the stroke rate that makes ẋ − ẏ = rate
-                    // (at y = x), the rate its z-dynamics and guard see.
-                    let r2 = match &self.model {
-                        DamperModel::BoucWen(bw) => {
-                            let c1 = bw.c1a + bw.c1b * cmd;
-                            let c0 = bw.c0a + bw.c0b * cmd;
-                            let alpha = bw.alpha_a + bw.alpha_b * cmd;
-                            if c1 > 0.0 {
-                                ((c0 + c1) * rate + alpha * z) / c1
-                            } else {
-                                rate
-                            }
-                        }
-                        _ => rate,
-                    };
-                    for &coupled in contacts {
-                        let mut x = State::zeros();
-                        x[V2] = r2;
-                        x[LAG] = cmd;
-                        if let DamperModel::BoucWen(_) = self.model {
-                            x[BW_Z] = z;
-                            x[BW_U] = cmd;
-                        }
-                        let j = self.jacobian(&x, cmd, coupled);
-                        push_eigenvalues(&j, &mut eigs);
-                    }
-                }
-            }
-        }
-        eigs
-    }
-
-    /// Derivative of the bilateral mount with this damper (base at rest; the
-    /// stroke prescribed when the plant is unknown; `coupled` = false: element
-    /// 2 lifted off, the damper carrying nothing).
-    fn local_rhs(&self, x: &State, cmd: f64, coupled: bool, dx: &mut State) {
-        dx.fill(0.0);
-        let s2 = x[Z2] - x[Z1];
-        let r2 = x[V2] - x[V1];
-        let eff = self.effective_command(x, cmd);
-        let fd = self.force_and_deriv_impl::<false>(s2, r2, x, cmd, eff, dx);
-        if let Some(pl) = self.plant {
-            let f1 = pl.beta1 * x[V1] + pl.c1 * x[Z1];
-            let f2 = if coupled { pl.c2 * s2 + fd } else { 0.0 };
-            let a1 = if pl.as_printed { -f2 - f1 } else { f2 - f1 } / pl.m1;
-            dx[Z1] = x[V1];
-            dx[V1] = a1;
-            dx[Z2] = x[V2];
-            dx[V2] = -f2 / pl.m2;
-        }
-    }
-
-    /// Central-difference Jacobian of [`Self::local_rhs`] at `x`.
-    fn jacobian(&self, x: &State, cmd: f64, coupled: bool) -> SMatrix<f64, STATE_LEN, STATE_LEN> {
-        let mut scale = [1e-3, self.v_ref, 1e-3, self.v_ref, 1.0, 1e-3, 1.0, 1.0];
-        let range = self.cmd_max - self.cmd_min;
-        if range.is_finite() && range > 0.0 {
-            scale[LAG] = range;
-        }
-        if let DamperModel::BoucWen(bw) = &self.model {
-            scale[BW_Z] = bw.z_bound();
-            scale[BW_U] = bw.v_max;
-        }
-        let mut j = SMatrix::<f64, STATE_LEN, STATE_LEN>::zeros();
-        let (mut fp, mut fm) = (State::zeros(), State::zeros());
-        for (c, s) in scale.iter().enumerate() {
-            let d = 1e-6 * s;
-            let mut xp = *x;
-            xp[c] += d;
-            let mut xm = *x;
-            xm[c] -= d;
-            self.local_rhs(&xp, cmd, coupled, &mut fp);
-            self.local_rhs(&xm, cmd, coupled, &mut fm);
-            for r in 0..STATE_LEN {
-                j[(r, c)] = (fp[r] - fm[r]) / (2.0 * d);
-            }
-        }
-        j
     }
 
     /// Damper states at t = 0 for an initial command: the lag at the command,
@@ -662,7 +417,7 @@ impl Damper {
     /// [`Self::force_and_deriv`]; `GUARD` = false skips the Bouc–Wen guard
     /// (the sub-step rule linearises at the guard's edge).
     #[inline(always)]
-    fn force_and_deriv_impl<const GUARD: bool>(
+    pub(crate) fn force_and_deriv_impl<const GUARD: bool>(
         &self,
         s2: f64,
         r2: f64,
@@ -713,74 +468,15 @@ impl Damper {
     }
 }
 
-/// Whether RK4's amplification at q = h·λ stays within the exact one's
-/// (|R(q)| ≤ max(1, e^Re q)): the stability test of [`Damper::substeps`].
-pub fn rk4_stable(q: Complex<f64>) -> bool {
-    let one = Complex::new(1.0, 0.0);
-    let r = one + q * (one + q * (0.5 + q * (1.0 / 6.0 + q / 24.0)));
-    r.norm() <= q.re.exp().max(1.0) + 1e-12
-}
-
-pub(crate) fn push_eigenvalues(
-    j: &SMatrix<f64, STATE_LEN, STATE_LEN>,
-    out: &mut Vec<Complex<f64>>,
-) {
-    if !j.iter().all(|v| v.is_finite()) {
-        out.push(Complex::new(f64::INFINITY, 0.0));
-        return;
-    }
-    match Schur::try_new(*j, f64::EPSILON, 10_000) {
-        Some(s) => {
-            // The quasi-triangular factor's 1×1 and 2×2 diagonal blocks
-            // (nalgebra's own complex_eigenvalues can return NaN for a 2×2
-            // block with a near-double real root).
-            let t = s.unpack().1;
-            let mut i = 0;
-            while i < STATE_LEN {
-                let sub = if i + 1 < STATE_LEN {
-                    t[(i + 1, i)]
-                } else {
-                    0.0
-                };
-                if sub == 0.0 {
-                    out.push(Complex::new(t[(i, i)], 0.0));
-                    i += 1;
-                    continue;
-                }
-                let (a, b, c, d) = (t[(i, i)], t[(i, i + 1)], sub, t[(i + 1, i + 1)]);
-                let mid = 0.5 * (a + d);
-                let disc = 0.25 * (a - d) * (a - d) + b * c;
-                let r = disc.abs().sqrt();
-                if disc >= 0.0 {
-                    out.push(Complex::new(mid + r, 0.0));
-                    out.push(Complex::new(mid - r, 0.0));
-                } else {
-                    out.push(Complex::new(mid, r));
-                    out.push(Complex::new(mid, -r));
-                }
-                i += 2;
-            }
-        }
-        None => {
-            // No convergence: the infinity norm bounds |λ|; test it on the
-            // rays where RK4's region is tightest.
-            let rho = (0..STATE_LEN)
-                .map(|r| j.row(r).iter().map(|v| v.abs()).sum::<f64>())
-                .fold(0.0, f64::max);
-            for deg in [90.0f64, 126.0, 180.0] {
-                out.push(Complex::from_polar(rho, deg.to_radians()));
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::integrator::{OdeSystem, Rk4};
     use crate::metrics::{Status, METRIC_NAMES};
-    use crate::model::V1;
+    use crate::model::{Mount, Plant};
     use crate::scenario::Scenario;
+    use crate::state::{STATE_LEN, V1, V2};
+    use crate::substeps::{prescribed_stroke_substeps, rk4_stable};
     use std::f64::consts::PI;
 
     /// The damper alone with a prescribed stroke x(t); the energy it absorbs,
@@ -822,7 +518,7 @@ mod tests {
         let mut covered = d.clone();
         covered.v_ref = 1.5 * amp * w;
         assert_eq!(
-            covered.substeps(h).unwrap(),
+            prescribed_stroke_substeps(&covered, h).unwrap(),
             1,
             "the rig's step must be stable"
         );
@@ -1102,17 +798,16 @@ mod tests {
     #[test]
     fn substep_rule() {
         // Viscous: only its lag can need sub-steps.
-        assert_eq!(
-            Damper::viscous(0.0, f64::INFINITY, 0.0)
-                .substeps(1e-3)
-                .unwrap(),
-            1
-        );
-        assert_eq!(Damper::viscous(0.0, 1e4, 1e-3).substeps(1e-3).unwrap(), 1);
-        assert!(Damper::viscous(0.0, 1e4, 1e-5).substeps(1e-3).unwrap() > 1);
+        let viscous = |tau: f64| Damper::viscous(0.0, f64::INFINITY, tau);
+        assert_eq!(prescribed_stroke_substeps(&viscous(0.0), 1e-3).unwrap(), 1);
+        assert_eq!(prescribed_stroke_substeps(&viscous(1e-3), 1e-3).unwrap(), 1);
+        assert!(prescribed_stroke_substeps(&viscous(1e-5), 1e-3).unwrap() > 1);
         // Bouc–Wen: the z-dynamics rate ~ n(γ+β)z_b·v_ref ≈ 9.4e4 1/s at 1 m/s.
-        let d = Damper::from_params(&mount("bouc-wen")).unwrap();
-        assert!(d.plant.is_some());
+        let whole = |p: &Params| Mount {
+            plant: Plant::from_params(p).unwrap(),
+            damper: Damper::from_params(p).unwrap(),
+        };
+        let d = whole(&mount("bouc-wen"));
         let s4 = d.substeps(1e-4).unwrap();
         assert!((3..=10).contains(&s4), "{s4}");
         let s3 = d.substeps(1e-3).unwrap();
@@ -1123,7 +818,7 @@ mod tests {
         let ok = |h: f64| eigs.iter().all(|l| rk4_stable(*l * (h * STABILITY_SAFETY)));
         assert!(ok(1e-3 / s3 as f64) && !ok(1e-3 / (s3 - 1) as f64));
         // Faster strokes need more.
-        let fast = Damper::from_params(&mount("bouc-wen").with("damper.v_ref", 3.0)).unwrap();
+        let fast = whole(&mount("bouc-wen").with("damper.v_ref", 3.0));
         assert!(fast.substeps(1e-3).unwrap() > 2 * s3);
         // Too coarse: refused, naming run.dt.
         let err = d.substeps(0.1).unwrap_err();
@@ -1138,14 +833,8 @@ mod tests {
         assert!(err.to_string().contains("sub-steps"), "{err}");
         // Bingham's smoothed yield is stiff near zero rate: a sharp one sub-steps.
         let sharp = mount("bingham").with("damper.v_eps", 1e-5);
-        assert!(Damper::from_params(&sharp).unwrap().substeps(1e-4).unwrap() > 1);
-        assert_eq!(
-            Damper::from_params(&mount("bingham"))
-                .unwrap()
-                .substeps(1e-4)
-                .unwrap(),
-            1
-        );
+        assert!(whole(&sharp).substeps(1e-4).unwrap() > 1);
+        assert_eq!(whole(&mount("bingham")).substeps(1e-4).unwrap(), 1);
     }
 
     #[test]

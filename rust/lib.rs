@@ -18,6 +18,8 @@ pub mod scenario;
 pub mod schema;
 pub mod select;
 pub mod stability;
+pub mod state;
+pub mod substeps;
 
 #[cfg(feature = "python")]
 mod python;

@@ -2,23 +2,11 @@
 //! foundation, the protected object m2 on element 2 (C2 + MR damper) over m1.
 //! Coordinates point up from static equilibrium; s1 = z1 − z0, s2 = z2 − z1.
 
-use nalgebra::SVector;
-
 use crate::damper::Damper;
 use crate::error::{Error, Result};
 use crate::integrator::OdeSystem;
 use crate::params::Params;
-
-/// State layout: positions and velocities, the damper's lagged command, and
-/// up to three internal damper states (Bouc–Wen's y, z and filtered voltage).
-pub const STATE_LEN: usize = 8;
-pub type State = SVector<f64, STATE_LEN>;
-pub const Z1: usize = 0;
-pub const V1: usize = 1;
-pub const Z2: usize = 2;
-pub const V2: usize = 3;
-pub const LAG: usize = 4;
-pub const DAMPER0: usize = 5;
+pub use crate::state::{State, DAMPER0, LAG, STATE_LEN, V1, V2, Z1, Z2};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Contact {
@@ -36,7 +24,7 @@ pub enum Equations {
     AsPrinted,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Plant {
     pub m1: f64,
     pub m2: f64,

@@ -99,9 +99,13 @@ impl Scenario {
         }
         let plant = Plant::from_params(p)?;
         plant.check_step(dt)?;
-        let damper = Damper::from_params(p)?;
-        let substeps = damper.substeps(dt)?;
-        let controller = Controller::from_params(p, &damper, dt, seed)?;
+        let mount = Mount {
+            plant,
+            damper: Damper::from_params(p)?,
+        };
+        let substeps = mount.substeps(dt)?;
+        let (plant, damper) = (&mount.plant, &mount.damper);
+        let controller = Controller::from_params(p, damper, dt, seed)?;
         if matches!(damper.model, DamperModel::Viscous) {
             // A passive damper only ever holds its command; a controlled one
             // reaches both ends of its range.
@@ -109,7 +113,7 @@ impl Scenario {
                 Law::Passive { command } => vec![*command],
                 _ => vec![damper.cmd_min, damper.cmd_max],
             };
-            check_damped_step(&plant, &held, dt)?;
+            check_damped_step(plant, &held, dt)?;
         }
         let disturbance = Disturbance::from_params(p, seed)?;
         let mut x0 = State::zeros();
@@ -117,7 +121,7 @@ impl Scenario {
             x0[[Z1, V1, Z2, V2][i]] = p.get(&format!("run.initial_state.{key}"))?;
         }
         Ok(Scenario {
-            mount: Mount { plant, damper },
+            mount,
             controller,
             disturbance,
             dt,

@@ -4,13 +4,13 @@
 //! R(z) = 1 + z + z²/2 + z³/6 + z⁴/24 (RK4's amplification factor). The
 //! undamped limit dt·ω_max ≤ 2.785 is [`crate::model::Plant::check_step`];
 //! the MR models' stiff internals are sub-stepped instead
-//! ([`crate::damper::Damper::substeps`]).
+//! ([`crate::model::Mount::substeps`], `rust/substeps.rs`).
 
 use nalgebra::{Complex, SMatrix};
 
-use crate::damper::push_eigenvalues;
 use crate::error::{Error, Result};
 use crate::model::{Plant, STATE_LEN};
+use crate::substeps::push_eigenvalues;
 
 /// |R(z)| of RK4 at z = λ·h.
 fn rk4_gain(z: Complex<f64>) -> f64 {
