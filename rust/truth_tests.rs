@@ -681,3 +681,19 @@ fn bingham_force_is_its_formula_including_the_yield_term() {
         }
     }
 }
+
+#[test]
+fn transmissibility_without_base_motion_is_undefined() {
+    // z0 ≡ 0: the ratio z2_rms/z0_rms has no value (NaN, not ∞ or 0), while
+    // the free vibration from an offset still gives z2_rms > 0.
+    let p = plant()
+        .with_opt("controller.law", "passive")
+        .with("controller.command", 2000.0)
+        .with("disturbance.amplitude", 0.0)
+        .with("run.initial_state.z2", 1e-3)
+        .with("run.t_end", 0.1);
+    let (r, _) = run(&p, 0);
+    assert!(metric(&r.metrics, "z2_rms") > 1e-4);
+    assert_eq!(metric(&r.metrics, "z0_rms"), 0.0);
+    assert!(metric(&r.metrics, "transmissibility").is_nan());
+}
