@@ -151,6 +151,8 @@ fn bilateral_response_is_the_analytic_steady_state() {
 /// e = −y, I⁺ = I + h·e, D = N·(e − F), F⁺ = F + h·N·(e − F),
 /// u = bias + Kp·e + Ki·I⁺ + Kd·D, cmd = clamp(u), and the anti-windup's
 /// integrator update. Returns the commands.
+/// Also returns how many samples were above / below the range with the
+/// error pulling the output back in (where clamping must integrate).
 fn pid_by_hand(
     y: &[f64],
     h: f64,
@@ -159,10 +161,11 @@ fn pid_by_hand(
     kd: f64,
     bias: f64,
     anti_windup: &str,
-) -> Vec<f64> {
+) -> (Vec<f64>, [usize; 2]) {
     let (n, kb) = (100.0, 1e-3);
     let (mut integral, mut filter) = (0.0, 0.0);
     let mut out = Vec::with_capacity(y.len());
+    let mut unwinding = [0, 0];
     for &yk in y {
         let e = -yk;
         let next_integral = integral + h * e;
@@ -170,6 +173,8 @@ fn pid_by_hand(
         filter += h * n * (e - filter);
         let raw = bias + kp * e + ki * next_integral + kd * derivative;
         let cmd = raw.clamp(BETA_MIN, BETA_MAX);
+        unwinding[0] += (raw > BETA_MAX && ki * e < 0.0) as usize;
+        unwinding[1] += (raw < BETA_MIN && ki * e > 0.0) as usize;
         integral = match anti_windup {
             // Hold the integrator while saturated and the error pushes further out.
             "clamping" if (raw > BETA_MAX && ki * e > 0.0) || (raw < BETA_MIN && ki * e < 0.0) => {
@@ -180,15 +185,21 @@ fn pid_by_hand(
         };
         out.push(cmd);
     }
-    out
+    (out, unwinding)
 }
 
 #[test]
 fn pid_command_is_the_difference_equation_stepped_by_hand() {
     // Gains large enough to saturate at both ends, so the clamp and each
-    // anti-windup rule are exercised; every step is a sample (h = dt).
-    let (kp, ki, kd, bias) = (3e7, 1e7, 2e4, 1000.0);
-    for measure in ["z2", "z2-z0", "v2"] {
+    // anti-windup rule are exercised; every step is a sample (h = dt). The
+    // derivative-heavy set is often saturated by its derivative kick while
+    // the error already pulls back, where clamping must integrate again.
+    for (kp, ki, kd, bias, measure) in [
+        (3e7, 1e7, 2e4, 1000.0, "z2"),
+        (3e7, 1e7, 2e4, 1000.0, "z2-z0"),
+        (3e7, 1e7, 2e4, 1000.0, "v2"),
+        (0.0, 1e7, 5e5, 1e4, "z2"),
+    ] {
         for anti_windup in ["clamping", "back-calculation", "none"] {
             let p = plant()
                 .with_opt("controller.law", "pid")
@@ -208,7 +219,7 @@ fn pid_command_is_the_difference_equation_stepped_by_hand() {
                 "z2-z0" => tr.z2.iter().zip(&tr.z0).map(|(a, b)| a - b).collect(),
                 _ => tr.v2.clone(),
             };
-            let want = pid_by_hand(&y, 1e-4, kp, ki, kd, bias, anti_windup);
+            let (want, unwinding) = pid_by_hand(&y, 1e-4, kp, ki, kd, bias, anti_windup);
             for (k, (&got, &w)) in tr.cmd.iter().zip(&want).enumerate() {
                 // Measured: at most 1.4e-14 of the range (rounding of the
                 // fused multiply-adds), 0 on most steps.
@@ -218,6 +229,16 @@ fn pid_command_is_the_difference_equation_stepped_by_hand() {
             let lo = tr.cmd.iter().filter(|&&c| c == BETA_MIN).count();
             let hi = tr.cmd.iter().filter(|&&c| c == BETA_MAX).count();
             let inside = tr.cmd.len() - lo - hi;
+            assert!(
+                lo > 0 && hi > 0 && inside > 100,
+                "{measure}/{anti_windup}: {lo} {hi} {inside}"
+            );
+            if kp == 0.0 {
+                assert!(
+                    unwinding[0] > 50 && unwinding[1] > 50,
+                    "{anti_windup}: {unwinding:?} un-winding samples"
+                );
+            }
         }
     }
 }
@@ -314,6 +335,10 @@ fn lifted_off_object_falls_freely() {
             );
         }
     }
+    assert!(
+        points > 1000 && steps > 1000,
+        "{points} lifted points, {steps} flight steps"
+    );
 }
 
 /// Every metric of README §Metrics recomputed from its definition on the
@@ -431,6 +456,7 @@ fn every_metric_is_its_definition_on_the_recorded_trace() {
     );
     let sat = metric(&r.metrics, "saturation_fraction");
     let loss = metric(&r.metrics, "contact_loss_fraction");
+    assert!(sat > 0.05 && sat < 0.95, "saturation fraction {sat}");
     assert!(loss > 0.05 && loss < 0.95, "contact loss fraction {loss}");
     check_metrics(&r, &tr, 0.3, true, "pid");
     // The lane kernel (run_batch) reports the same numbers, bit for bit.
