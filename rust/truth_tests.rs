@@ -723,3 +723,54 @@ fn transmissibility_without_base_motion_is_undefined() {
     assert_eq!(metric(&r.metrics, "z0_rms"), 0.0);
     assert!(metric(&r.metrics, "transmissibility").is_nan());
 }
+
+#[test]
+fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
+    // The first sample of an on-off law reads the initial velocities: skyhook
+    // is on iff v2·(v2 − v1) > 0, groundhook iff −v1·(v2 − v1) > 0, hybrid
+    // takes α of the way for skyhook and 1 − α for groundhook. "Off" is the
+    // range's minimum 200 (no negative coefficient), "on" its maximum 2e4.
+    // The degenerate points (a velocity 0, or no relative velocity) are off.
+    let points = [
+        (0.0, 0.0),
+        (0.1, 0.1),
+        (-0.2, -0.2),
+        (0.1, 0.0),
+        (0.0, 0.1),
+        (0.0, -0.1),
+        (-0.1, 0.0),
+        (0.1, 0.3),
+        (0.3, 0.1),
+        (-0.1, 0.2),
+        (0.2, -0.1),
+        (-0.3, -0.1),
+        (-0.1, -0.3),
+    ];
+    let alpha = 0.3;
+    for law in ["skyhook", "groundhook", "hybrid"] {
+        for &(v1, v2) in &points {
+            let p = plant()
+                .with_opt("controller.law", law)
+                .with_opt("controller.variant", "on-off")
+                .with("controller.alpha", alpha)
+                .with("run.initial_state.v1", v1)
+                .with("run.initial_state.v2", v2)
+                .with("run.t_end", 0.001);
+            let (_, tr) = run(&p, 0);
+            let sky = v2 * (v2 - v1) > 0.0;
+            let ground = -v1 * (v2 - v1) > 0.0;
+            let share = match law {
+                "skyhook" => sky as u8 as f64,
+                "groundhook" => ground as u8 as f64,
+                _ => alpha * sky as u8 as f64 + (1.0 - alpha) * ground as u8 as f64,
+            };
+            let want = BETA_MIN + (BETA_MAX - BETA_MIN) * share;
+            // Measured: exact for the pure laws; the hybrid's blend rounds.
+            assert!(
+                (tr.cmd[0] - want).abs() <= 1e-12 * BETA_MAX,
+                "{law} at v1 = {v1}, v2 = {v2}: {} vs {want}",
+                tr.cmd[0]
+            );
+        }
+    }
+}
