@@ -774,3 +774,70 @@ fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
         }
     }
 }
+
+#[test]
+fn continuous_semi_active_commands_are_their_documented_formulas() {
+    // First sample from the initial velocities. Desired coefficient
+    // c = α·c_sky·v2·ṡ / max(ṡ², ε²)·[sky on] + (1 − α)·(−c_ground·v1·ṡ) / max(ṡ², ε²)·[ground on],
+    // ṡ = v2 − v1, ε = 1e-6 m/s. Viscous: cmd = clamp(c); bingham (A):
+    // cmd = i_max·clamp(c / c_ref, 0, 1) with c_ref = α·c_sky + (1 − α)·c_ground.
+    let points = [
+        (0.1, 0.3),
+        (0.3, 0.1),
+        (-0.1, 0.2),
+        (0.2, -0.1),
+        (-0.01, -0.0095), // |ṡ| = 5e-4: the guard must not bite yet
+        (0.02, 0.0201),
+        (0.5, 0.5 + 1e-9), // |ṡ| < ε: guarded
+        (-0.3, -0.1),
+    ];
+    let (c_sky, c_ground, alpha, eps) = (3000.0, 1000.0, 0.3, 1e-6);
+    for law in ["skyhook", "groundhook", "hybrid"] {
+        let a = match law {
+            "skyhook" => 1.0,
+            "groundhook" => 0.0,
+            _ => alpha,
+        };
+        for model in ["viscous", "bingham"] {
+            for &(v1, v2) in &points {
+                let p = plant()
+                    .with_opt("damper.model", model)
+                    .with("damper.fy0", 20.0)
+                    .with("damper.fy_gain", 400.0)
+                    .with("damper.c0", 500.0)
+                    .with_opt("controller.law", law)
+                    .with("controller.c_sky", c_sky)
+                    .with("controller.c_ground", c_ground)
+                    .with("controller.alpha", alpha)
+                    .with("run.initial_state.v1", v1)
+                    .with("run.initial_state.v2", v2)
+                    .with("run.t_end", 0.001);
+                let (_, tr) = run(&p, 0);
+                let ds = v2 - v1;
+                let guard = (ds * ds).max(eps * eps);
+                let sky = if v2 * ds > 0.0 {
+                    c_sky * v2 * ds / guard
+                } else {
+                    0.0
+                };
+                let ground = if -v1 * ds > 0.0 {
+                    -c_ground * v1 * ds / guard
+                } else {
+                    0.0
+                };
+                let c = a * sky + (1.0 - a) * ground;
+                let want = if model == "viscous" {
+                    c.clamp(BETA_MIN, BETA_MAX)
+                } else {
+                    2.0 * (c / (a * c_sky + (1.0 - a) * c_ground)).clamp(0.0, 1.0)
+                };
+                // Measured: at most a few ulps (the same formula, other order).
+                assert!(
+                    (tr.cmd[0] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    "{law}/{model} at v1 = {v1}, v2 = {v2}: {} vs {want}",
+                    tr.cmd[0]
+                );
+            }
+        }
+    }
+}
