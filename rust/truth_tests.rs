@@ -729,8 +729,9 @@ fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
     // The first sample of an on-off law reads the initial velocities: skyhook
     // is on iff v2·(v2 − v1) > 0, groundhook iff −v1·(v2 − v1) > 0, hybrid
     // takes α of the way for skyhook and 1 − α for groundhook. "Off" is the
-    // range's minimum 200 (no negative coefficient), "on" its maximum 2e4.
-    // The degenerate points (a velocity 0, or no relative velocity) are off.
+    // range's minimum 200 (no negative coefficient), "on" its maximum 2e4;
+    // on a bingham damper 0 and i_max = 2 A. The degenerate points (a
+    // velocity 0, or no relative velocity) are off.
     let points = [
         (0.0, 0.0),
         (0.1, 0.1),
@@ -747,9 +748,20 @@ fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
         (-0.1, -0.3),
     ];
     let alpha = 0.3;
-    for law in ["skyhook", "groundhook", "hybrid"] {
+    for (law, model) in [
+        ("skyhook", "viscous"),
+        ("groundhook", "viscous"),
+        ("hybrid", "viscous"),
+        ("hybrid", "bingham"),
+    ] {
+        let (off, on) = if model == "viscous" {
+            (BETA_MIN, BETA_MAX)
+        } else {
+            (0.0, 2.0)
+        };
         for &(v1, v2) in &points {
             let p = plant()
+                .with_opt("damper.model", model)
                 .with_opt("controller.law", law)
                 .with_opt("controller.variant", "on-off")
                 .with("controller.alpha", alpha)
@@ -764,11 +776,11 @@ fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
                 "groundhook" => ground as u8 as f64,
                 _ => alpha * sky as u8 as f64 + (1.0 - alpha) * ground as u8 as f64,
             };
-            let want = BETA_MIN + (BETA_MAX - BETA_MIN) * share;
+            let want = off + (on - off) * share;
             // Measured: exact for the pure laws; the hybrid's blend rounds.
             assert!(
-                (tr.cmd[0] - want).abs() <= 1e-12 * BETA_MAX,
-                "{law} at v1 = {v1}, v2 = {v2}: {} vs {want}",
+                (tr.cmd[0] - want).abs() <= 1e-12 * on,
+                "{law}/{model} at v1 = {v1}, v2 = {v2}: {} vs {want}",
                 tr.cmd[0]
             );
         }
