@@ -853,3 +853,57 @@ fn continuous_semi_active_commands_are_their_documented_formulas() {
         }
     }
 }
+
+#[test]
+fn sampled_and_delayed_pid_reads_the_right_measurement() {
+    // A proportional PID (cmd = clamp(bias − kp·z2_seen)) sampled at
+    // rate_hz and held, reading the measurement `delay` seconds old (the
+    // initial one before t = delay). Sample steps: the first step at or
+    // after each sample time j/rate, i.e. ceil(j·T/dt), in exact integers.
+    let (kp, bias, dt) = (3e6, 1000.0, 1e-4);
+    // (rate_hz or 0 for every step, T/dt as a fraction num/den, delay in steps)
+    for (rate, num, den, delay) in [
+        (0.0, 1, 1, 0),
+        (0.0, 1, 1, 3),
+        (1000.0, 10, 1, 0),
+        (1000.0, 10, 1, 4),
+        (3000.0, 10, 3, 0),
+        (3000.0, 10, 3, 7),
+    ] {
+        let mut p = plant()
+            .with_opt("controller.law", "pid")
+            .with("controller.kp", kp)
+            .with("controller.bias", bias)
+            .with("controller.delay", delay as f64 * dt)
+            .with("disturbance.freq_hz", 3.0)
+            .with("run.t_end", 0.2);
+        if rate > 0.0 {
+            p = p.with("controller.rate_hz", rate);
+        }
+        let (_, tr) = run(&p, 0);
+        let n = tr.t.len();
+        let mut is_sample = vec![false; n];
+        for j in 0.. {
+            let k = (j * num + den - 1) / den; // ceil(j·num/den)
+            if k >= n {
+                break;
+            }
+            is_sample[k] = true;
+        }
+        let mut held = f64::NAN;
+        for k in 0..n {
+            if is_sample[k] {
+                let seen = tr.z2[k.saturating_sub(delay)];
+                held = (bias - kp * seen).clamp(BETA_MIN, BETA_MAX);
+            }
+            assert_eq!(
+                tr.cmd[k], held,
+                "rate {rate}, delay {delay} steps: step {k}"
+            );
+        }
+        assert!(tr
+            .cmd
+            .iter()
+            .any(|&c| c > BETA_MIN && c < BETA_MAX && c != bias));
+    }
+}
