@@ -907,3 +907,37 @@ fn sampled_and_delayed_pid_reads_the_right_measurement() {
             .any(|&c| c > BETA_MIN && c < BETA_MAX && c != bias));
     }
 }
+
+#[test]
+fn bouc_wen_starts_at_rest_with_the_papers_force() {
+    // Spencer et al. (1997) at rest at t = 0 (y = x, z = 0, u = the command v):
+    // ẏ = c0·ẋ/(c0 + c1), F = c1·ẏ + k1·x (+ β2·ẋ), with c0 = c0a + c0b·v,
+    // c1 = c1a + c1b·v (preset values in SI, restated here).
+    let (c0a, c0b, c1a, c1b, k1) = (2100.0, 350.0, 28300.0, 295.0, 500.0);
+    // (z1, z2, ẋ = v2, command v, β2): the stroke is x = z2 − z1.
+    for (z1, z2, xd, v, beta2) in [
+        (0.0, 1e-3, 0.0, 1.0, 0.0),
+        (1e-3, -1e-3, 0.01, 2.0, 0.0),
+        (-2e-3, -1.5e-3, -0.02, 0.5, 300.0),
+    ] {
+        let x = z2 - z1;
+        let p = plant()
+            .with_opt("damper.model", "bouc-wen")
+            .with("damper.beta2", beta2)
+            .with_opt("controller.law", "passive")
+            .with("controller.command", v)
+            .with("run.initial_state.z1", z1)
+            .with("run.initial_state.z2", z2)
+            .with("run.initial_state.v2", xd)
+            .with("run.t_end", 0.001);
+        let (_, tr) = run(&p, 0);
+        let (c0, c1) = (c0a + c0b * v, c1a + c1b * v);
+        let want = c1 * c0 * xd / (c0 + c1) + k1 * x + beta2 * xd;
+        // Measured: a few ulps.
+        assert!(
+            (tr.damper_force[0] - want).abs() <= 1e-12 * want.abs(),
+            "x {x}, ẋ {xd}, v {v}: {} vs {want}",
+            tr.damper_force[0]
+        );
+    }
+}
