@@ -1,5 +1,11 @@
 """The peers of benches/peers.py compute the same physics as mrsweep's kernel.
 
+The numpy and numba peers transcribe the kernel operation by operation (a
+fair speed comparison), so their agreement is bit-level identity of two
+implementations, not evidence that either is right; the truths are in
+test_physics.py and rust/truth_tests.rs. scipy's solve_ivp and the C
+reference are written independently.
+
 The peers benchmark is only meaningful if every peer does the same work; this
 checks it on a tiny case (16 scenarios of the bench grid x 2,000 steps) in a
 few seconds: numpy (and numba, where installed) to 1e-9 relative on every
