@@ -941,3 +941,25 @@ fn bouc_wen_starts_at_rest_with_the_papers_force() {
         );
     }
 }
+
+#[test]
+fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
+    // README / docs/dampers.md: a Bouc–Wen rate |ẋ − ẏ| beyond 1.25·v_ref
+    // stops the run as "diverged" instead of returning numbers. A 1 cm, 8 Hz
+    // base gives stroke rates of ~0.6 m/s: inside v_ref = 1, outside 0.2.
+    let base = plant()
+        .with_opt("damper.model", "bouc-wen")
+        .with_opt("controller.law", "passive")
+        .with("controller.command", 0.5)
+        .with("disturbance.amplitude", 1e-2)
+        .with("disturbance.freq_hz", 8.0)
+        .with("run.dt", 5e-4)
+        .with("run.t_end", 0.5);
+    let ok = simulate(&base, 0, 0).unwrap();
+    assert_eq!(ok.status, Status::Ok);
+    for v_ref in [0.2, 0.3] {
+        let r = simulate(&base.clone().with("damper.v_ref", v_ref), 0, 0).unwrap();
+        assert_eq!(r.status, Status::Diverged, "v_ref {v_ref}");
+        assert!(r.metrics.iter().all(|m| m.is_nan()));
+    }
+}
