@@ -164,3 +164,20 @@ def test_parse_until():
     assert parse_until("z2_abs_integral:0.01") == ("z2_abs_integral", 0.01)
     assert parse_until("z2_rms:2.5%") == ("z2_rms", pytest.approx(0.025))
     assert np.isclose(parse_until("z2_peak:.5")[1], 0.5)
+
+
+def test_cli_until_runs_and_logs_its_batches(tmp_path, capsys):
+    path = tmp_path / "a.toml"
+    path.write_text(
+        '[run]\nseed = 1\nt_end = 0.2\ndt = 2e-4\nreplications = 4\n'
+        "[plant]\nm1 = 50.0\nm2 = 500.0\nc1 = 2e6\nc2 = 2e5\nbeta1 = 2e3\n"
+        "[damper]\nbeta_min = 200.0\nbeta_max = 2e4\n"
+        '[disturbance]\nkind = "uniform-random"\namplitude = 1e-3\nsample_hz = 10.0\n'
+    )  # fmt: skip
+    out = tmp_path / "o"
+    code = main(["run", str(path), "-o", str(out), "--until", "z2_rms:10%", "--no-progress"])
+    assert code == 0
+    err = capsys.readouterr().err
+    assert "--until: 4 replications, worst relative SE of z2_rms" in err
+    u = json.loads((out / "manifest.json").read_text())["until"]
+    assert u["reached"] and u["rel"] == pytest.approx(0.1)
