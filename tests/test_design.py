@@ -318,3 +318,24 @@ def test_core_rules_are_checked_at_the_design_extremes():
     assert "controller.n" in e.value.key
     top["controller"]["n"] = {"uniform": [100.0, 1e4]}
     assert mrsweep.load_config(top).design.n_rows == 8
+
+
+# Regression pins (not truths): the first rows of each method's unit design at
+# run.seed 3 (scipy 1.17's qmc). A change here means every [design] run's inputs
+# changed: bump it on purpose, with a note in the README, never silently.
+PINS = {
+    "sobol": [[0.9637571787461638, 0.49076572991907597], [0.09928194805979729, 0.78817518055439]],
+    "halton": [[0.14695321715025156, 0.532282566661209], [0.6469532171502516, 0.19894923332787579]],
+    "lhs": [[0.8149362223970231, 0.1585086310730528], [0.21818226769007243, 0.25206839221525185]],
+    "saltelli": [[0.9637571787461638, 0.49076572991907597], [0.10009582061320543, 0.49076572991907597]],
+}
+
+
+@pytest.mark.parametrize("method", list(PINS))
+def test_design_bits_are_pinned(method):
+    top = config(
+        {"method": method, "n": 4},
+        plant__m1={"uniform": [40.0, 60.0]},
+        plant__m2={"uniform": [400.0, 600.0]},
+    )
+    assert mrsweep.load_config(top).design.unit[:2].tolist() == PINS[method]
