@@ -327,7 +327,10 @@ PINS = {
     "sobol": [[0.9637571787461638, 0.49076572991907597], [0.09928194805979729, 0.78817518055439]],
     "halton": [[0.14695321715025156, 0.532282566661209], [0.6469532171502516, 0.19894923332787579]],
     "lhs": [[0.8149362223970231, 0.1585086310730528], [0.21818226769007243, 0.25206839221525185]],
-    "saltelli": [[0.9637571787461638, 0.49076572991907597], [0.10009582061320543, 0.49076572991907597]],
+    "saltelli": [
+        [0.9637571787461638, 0.49076572991907597],
+        [0.10009582061320543, 0.49076572991907597],
+    ],
 }
 
 
@@ -339,3 +342,53 @@ def test_design_bits_are_pinned(method):
         plant__m2={"uniform": [400.0, 600.0]},
     )
     assert mrsweep.load_config(top).design.unit[:2].tolist() == PINS[method]
+
+
+def test_iman_conover_keeps_each_columns_values_and_meets_the_rank_correlation():
+    # Truth: Iman-Conover only permutes a column, so a Latin hypercube stays one (one
+    # point per stratum), and the Spearman correlation approaches the target.
+    from scipy.stats import spearmanr
+
+    n = 512
+    corr = {"keys": ["plant.c1", "plant.c2"], "matrix": [[1, 0.7], [0.7, 1]]}
+    axes = {"plant__c1": {"uniform": [1.8e6, 2.2e6]}, "plant__c2": {"lognormal": [2e5, 0.2]}}
+    ic = mrsweep.load_config(
+        config({"method": "lhs", "n": n, "correlation": {**corr, "method": "iman-conover"}}, **axes)
+    ).design.unit
+    plain = mrsweep.load_config(config({"method": "lhs", "n": n}, **axes)).design.unit
+    gc = mrsweep.load_config(config({"method": "lhs", "n": n, "correlation": corr}, **axes))
+    for j in range(2):
+        np.testing.assert_array_equal(np.sort(ic[:, j]), np.sort(plain[:, j]))
+        counts = np.bincount(np.floor(ic[:, j] * n).astype(int), minlength=n)
+        assert (counts == 1).all()
+    # The Gaussian copula does not keep the strata (that is the point of the option).
+    gcounts = np.bincount(np.floor(gc.design.unit[:, 1] * n).astype(int), minlength=n)
+    assert not (gcounts == 1).all()
+    rho = spearmanr(ic[:, 0], ic[:, 1]).statistic
+    # Normal scores at r = 0.7 have Spearman 6/pi asin(0.35) = 0.6829; measured 0.6805.
+    target = 6 / math.pi * math.asin(0.7 / 2)
+    assert rho == pytest.approx(target, abs=0.02)
+    assert (
+        "correlated (iman-conover)"
+        in mrsweep.load_config(
+            config(
+                {"method": "lhs", "n": n, "correlation": {**corr, "method": "iman-conover"}}, **axes
+            )
+        ).describe()
+    )
+
+
+def test_correlation_method_is_checked():
+    top = config(
+        {"method": "lhs", "n": 2, "correlation": {"keys": ["plant.m1", "plant.m2"],
+                                                  "matrix": [[1, 0.5], [0.5, 1]], "method": "x"}},
+        plant__m1={"uniform": [40.0, 60.0]},
+        plant__m2={"uniform": [400.0, 600.0]},
+    )  # fmt: skip
+    with pytest.raises(ConfigError) as e:
+        mrsweep.load_config(top)
+    assert e.value.key == "design.correlation.method"
+    top["design"]["correlation"]["method"] = "iman-conover"
+    with pytest.raises(ConfigError) as e:
+        mrsweep.load_config(top)
+    assert e.value.key == "design.n" and "more points" in e.value.rule

@@ -40,11 +40,16 @@ Marginals (inverse CDFs of ``scipy.stats``, applied to the design's unit column)
     ``triangular = [low, mode, high]``.
 
 Correlation
-    A Gaussian copula: the unit columns of ``keys`` go to normal scores,
-    are multiplied by the Cholesky factor of ``matrix`` and come back through
-    the normal CDF. ``matrix`` is the correlation of the normal scores (for
-    normal marginals the Pearson correlation; for others, close to the rank
-    correlation); it must be symmetric with a unit diagonal and positive definite.
+    ``method = "gaussian-copula"`` (default): the unit columns of ``keys`` go to
+    normal scores, are multiplied by the Cholesky factor of ``matrix`` and come
+    back through the normal CDF. ``matrix`` is the correlation of the normal
+    scores (for normal marginals the Pearson correlation; for others, close to
+    the rank correlation). ``method = "iman-conover"`` (Iman & Conover 1982)
+    instead reorders each column's own values so that their ranks follow
+    normal scores with that correlation: every column keeps exactly its
+    values, so a Latin hypercube stays one, at the price of a correlation met
+    approximately (it needs ``n`` larger than the number of keys). ``matrix``
+    must be symmetric with a unit diagonal and positive definite.
 
 Reproducible
     The scrambling seed is ``mix64(run.seed XOR DESIGN_TAG)``; the design depends
@@ -174,7 +179,7 @@ class Design:
     n: int
     scramble: bool
     keys: tuple[str, ...]
-    correlation: tuple[tuple[str, ...], FloatArray] | None
+    correlation: tuple[tuple[str, ...], FloatArray, str] | None  # keys, matrix, method
     unit: FloatArray = field(repr=False)
     resolved: dict[str, Any] = field(repr=False)
 
@@ -197,7 +202,7 @@ class Design:
             rows += f" (n = {self.n} base samples x (d + 2))"
         corr = ""
         if self.correlation is not None:
-            corr = f", correlated: {', '.join(self.correlation[0])}"
+            corr = f", correlated ({self.correlation[2]}): {', '.join(self.correlation[0])}"
         scr = "scrambled" if self.scramble else "unscrambled"
         return f"design: {self.method}, {rows}, {scr}, d = {len(self.keys)}{corr}"
 
@@ -292,10 +297,26 @@ def parse_design(raw: object, keys: Sequence[str], run_seed: int) -> Design | No
                 "not with method saltelli: Sobol' indices assume independent inputs",
             )
         correlation = _correlation(raw["correlation"], keys)
+        if correlation[2] == "iman-conover" and n <= len(correlation[0]):
+            raise ConfigError(
+                "design.n",
+                f"iman-conover needs more points than correlated keys ({len(correlation[0])}), "
+                f"got {n}",
+            )
 
     unit = _unit_design(method, n, scramble, d, _design_seed(run_seed))
     if correlation is not None:
-        unit = _gaussian_copula(unit, [keys.index(k) for k in correlation[0]], correlation[1])
+        cols = [keys.index(k) for k in correlation[0]]
+        if correlation[2] == "iman-conover":
+            try:
+                unit = _iman_conover(unit, cols, correlation[1])
+            except np.linalg.LinAlgError:
+                raise ConfigError(
+                    "design.correlation",
+                    "iman-conover: the design's columns are too few or too alike; use a larger n",
+                ) from None
+        else:
+            unit = _gaussian_copula(unit, cols, correlation[1])
     unit = np.ascontiguousarray(unit, dtype=np.float64)
     unit.flags.writeable = False
     resolved: dict[str, Any] = {"method": method, "n": n, "scramble": scramble}
@@ -303,15 +324,27 @@ def parse_design(raw: object, keys: Sequence[str], run_seed: int) -> Design | No
         resolved["correlation"] = {
             "keys": list(correlation[0]),
             "matrix": correlation[1].tolist(),
+            "method": correlation[2],
         }
     return Design(method, n, scramble, keys, correlation, unit, resolved)
 
 
-def _correlation(raw: object, keys: Sequence[str]) -> tuple[tuple[str, ...], FloatArray]:
+CORRELATION_METHODS = ("gaussian-copula", "iman-conover")
+
+
+def _correlation(raw: object, keys: Sequence[str]) -> tuple[tuple[str, ...], FloatArray, str]:
     key = "design.correlation"
-    if not isinstance(raw, Mapping) or set(raw) != {"keys", "matrix"}:
+    if not isinstance(raw, Mapping) or not {"keys", "matrix"} <= set(raw):
         raise ConfigError(
             key, f"must be a table {{ keys = [...], matrix = [[...], ...] }}, got {_show(raw)}"
+        )
+    for k in raw:
+        if k not in ("keys", "matrix", "method"):
+            raise ConfigError(f"{key}.{k}", "unknown key")
+    how = raw.get("method", "gaussian-copula")
+    if how not in CORRELATION_METHODS:
+        raise ConfigError(
+            f"{key}.method", f"must be one of {', '.join(CORRELATION_METHODS)}, got {_show(how)}"
         )
     ck = raw["keys"]
     if not isinstance(ck, list) or len(ck) < 2 or not all(isinstance(k, str) for k in ck):
@@ -346,7 +379,7 @@ def _correlation(raw: object, keys: Sequence[str]) -> tuple[tuple[str, ...], Flo
         np.linalg.cholesky(c)
     except np.linalg.LinAlgError:
         raise ConfigError(f"{key}.matrix", "must be positive definite") from None
-    return tuple(ck), c
+    return tuple(ck), c, how
 
 
 def _unit_design(method: str, n: int, scramble: bool, d: int, seed: int) -> FloatArray:
@@ -379,6 +412,24 @@ def saltelli_rows(base: FloatArray) -> FloatArray:
         out[:, j + 1, j] = b[:, j]
     out[:, d + 1] = b
     return out.reshape(n * (d + 2), d)
+
+
+def _iman_conover(unit: FloatArray, cols: list[int], c: FloatArray) -> FloatArray:
+    """Reorder the columns ``cols`` so their ranks follow van der Waerden scores
+    with correlation ``c`` (Iman & Conover 1982); the values stay the column's own."""
+    from scipy import stats
+
+    x = unit[:, cols]
+    n = len(x)
+    ranks = np.argsort(np.argsort(x, axis=0, kind="stable"), axis=0, kind="stable")
+    s = stats.norm.ppf(np.arange(1, n + 1) / (n + 1))[ranks]  # scores in x's own order
+    e = np.corrcoef(s, rowvar=False)
+    t = s @ np.linalg.inv(np.linalg.cholesky(e)).T @ np.linalg.cholesky(c).T
+    out = unit.copy()
+    for j, col in enumerate(cols):
+        target = np.argsort(np.argsort(t[:, j], kind="stable"), kind="stable")
+        out[:, col] = np.sort(x[:, j])[target]
+    return out
 
 
 def _gaussian_copula(unit: FloatArray, cols: list[int], c: FloatArray) -> FloatArray:
