@@ -232,11 +232,28 @@ def _finite(v: float) -> float | None:
 def _relabel(
     root: Path, old: Config, new: Config, size: int, *, backend: str, jobs: int, scheduler: Any
 ) -> None:
-    """Re-file the parts of ``old`` as parts of ``new`` (see the module doc)."""
+    """Re-file the parts of ``old`` as parts of ``new`` (see the module doc), under
+    the directory's lock (released before the next batch's sweep takes it)."""
+    from mrsweep.lock import output_lock
+
+    with output_lock(root):
+        _relabel_locked(root, old, new, size, backend=backend, jobs=jobs, scheduler=scheduler)
+
+
+def _relabel_locked(
+    root: Path, old: Config, new: Config, size: int, *, backend: str, jobs: int, scheduler: Any
+) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from mrsweep.output import SCENARIOS, TRACES, Manifest, part_path, scenario_schema
+    from mrsweep.output import (
+        SCENARIOS,
+        TRACES,
+        Manifest,
+        part_path,
+        scenario_schema,
+        write_parquet_atomic,
+    )
 
     old_plan, new_plan = old.chunks(size), new.chunks(size)
     index = {start: i for i, (start, _) in enumerate(new_plan)}
@@ -245,6 +262,7 @@ def _relabel(
     shutil.rmtree(stage, ignore_errors=True)
     (stage / SCENARIOS).mkdir(parents=True)
     r_old, r_new = old.replications, new.replications
+    digests: dict[str, str] = {}
     for i, (a, b) in enumerate(old_plan):
         table = pq.read_table(part_path(root, i, len(old_plan)))
         c_old = old.case_of(a)
@@ -252,8 +270,8 @@ def _relabel(
         start = new.case(c_old.name).first_id + point * r_new + rep
         ids = pa.array(np.arange(start, start + (b - a), dtype=np.int64))
         moved = pa.Table.from_arrays([ids, *table.columns[1:]], schema=schema)
-        j = index[start]
-        pq.write_table(moved, stage / SCENARIOS / part_path(root, j, len(new_plan)).name)
+        name = part_path(root, index[start], len(new_plan)).name
+        digests[name] = write_parquet_atomic(moved, stage / SCENARIOS / name)
     # Old manifest out first: from here until the new one is written, the directory
     # is no run at all (a plain --resume refuses it) rather than a wrong one.
     (root / "manifest.json").unlink()
@@ -271,7 +289,11 @@ def _relabel(
         scheduler=scheduler,
         warnings_=list(new.warnings),
     )
-    m.data.update(status="interrupted", chunks={"total": len(new_plan), "done": len(old_plan)})
+    m.data.update(
+        status="interrupted",
+        chunks={"total": len(new_plan), "done": len(old_plan)},
+        parts=digests,
+    )
     m.write()
 
 

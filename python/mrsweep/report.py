@@ -451,8 +451,10 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
     ]
     if summary["name"] == STUDY_NAME:
         lines += [
-            ("The study: total displacement 2.94 -> 0.1062, i.e. "
-            f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."),
+            (
+                "The study: total displacement 2.94 -> 0.1062, i.e. "
+                f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."
+            ),
             "",
         ]
     for g, meta in summary["groups"].items():
@@ -508,16 +510,22 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
-def _interval(q: dict[str, Any]) -> str:
-    lo = "–" if q.get("lo") is None else _fmt(q["lo"])
-    hi = "–" if q.get("hi") is None else _fmt(q["hi"])
-    return f"{_fmt(q['value'])} [{lo}, {hi}]"
+def _interval(q: dict[str, Any], scale: float = 1.0) -> str:
+    lo = "–" if q.get("lo") is None else _fmt(q["lo"] * scale)
+    hi = "–" if q.get("hi") is None else _fmt(q["hi"] * scale)
+    return f"{_fmt(q['value'] * scale)} [{lo}, {hi}]"
+
+
+#: Metrics summary.md shows in mm (as its main table does): their unit there.
+MM_UNITS = {"z2_abs_integral": "mm·s", "z2_peak": "mm", "z2_rms": "mm"}
 
 
 def _confidence_table(
     rows: list[dict[str, Any]], obj: str, precision: float, ref: Any
 ) -> list[str]:
     """How sure: mean ± SE, quantile intervals, replications for the precision, ratio CI."""
+    scale = MM if obj in MM_UNITS else 1.0
+    unit = f" ({MM_UNITS[obj]})" if obj in MM_UNITS else ""
     out = [
         (
             f"How sure (`{obj}`, 95 % intervals): mean ± Monte Carlo standard error; "
@@ -526,7 +534,10 @@ def _confidence_table(
             + (f"; paired bootstrap interval on the ratio of means `{ref}` / case." if ref else ".")
         ),
         "",
-        f"| case | mean ± SE | 5 % | 95 % | replications for {precision * 100:g} % | ratio of means |",
+        (
+            f"| case | mean ± SE{unit} | 5 %{unit} | 95 %{unit} | replications for "
+            f"{precision * 100:g} % | ratio of means |"
+        ),
         "|---|---|---|---|---:|---|",
     ]
     for c in rows:
@@ -540,8 +551,9 @@ def _confidence_table(
         if r and math.isfinite(r["ratio_of_means"]["value"]):
             ratio = _interval(r["ratio_of_means"])
         out.append(
-            f"| `{c['name']}` | {_fmt(q['mean'])} ± {_fmt(q['se'])}{rel} | {_interval(q['p05'])} | "
-            f"{_interval(q['p95'])} | {'–' if need is None else need} | {ratio} |"
+            f"| `{c['name']}` | {_fmt(q['mean'] * scale)} ± {_fmt(q['se'] * scale)}{rel} | "
+            f"{_interval(q['p05'], scale)} | {_interval(q['p95'], scale)} | "
+            f"{'–' if need is None else need} | {ratio} |"
         )
     return out + [""]
 
@@ -1048,6 +1060,7 @@ def add_arguments(parser: Any) -> None:
         "--precision", type=float, default=PRECISION, metavar="REL",
         help="relative standard error the 'replications needed' aims at (default 0.01)",
     )  # fmt: skip
+    parser.add_argument(
         "--allow-partial",
         action="store_true",
         help="report an unfinished run (summary.md then starts with 'partial: N of M scenarios')",
