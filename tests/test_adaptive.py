@@ -52,6 +52,8 @@ def test_until_equals_a_plain_run_with_the_final_count(tmp_path):
     pd.testing.assert_frame_equal(read_results(out), read_results(ref), check_exact=True)
     assert m["config_hash"] == json.loads((ref / "manifest.json").read_text())["config_hash"]
     assert m["status"] == "complete"
+    # The relabelled parts pass the full check (content hashes, page CRCs, config hash, ids).
+    assert main(["verify", str(out)]) == 0
     # Traces are of the final layout's scenarios.
     for k in (5, 10):
         name = f"traces/scenario-{k:07d}.parquet"
