@@ -6,7 +6,7 @@ expands sweeps, drives them across cores and writes Parquet.
 
 from mrsweep._core import __version__
 from mrsweep.config import Config, load_config
-from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.errors import ConfigError, MrsweepWarning, OutputError
 from mrsweep.runner import read_results, sweep
 from mrsweep.simulation import METRIC_NAMES, SimulationResult, simulate
 
@@ -15,6 +15,7 @@ __all__ = [
     "Config",
     "ConfigError",
     "MrsweepWarning",
+    "OutputError",
     "SimulationResult",
     "__version__",
     "load_config",

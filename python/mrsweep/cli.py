@@ -16,7 +16,6 @@ import importlib
 import os
 import signal
 import sys
-import threading
 import traceback
 import warnings
 from collections.abc import Callable, Iterator, Sequence
@@ -27,46 +26,14 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-#: Signals handled like Ctrl-C (exit 128 + the signal number).
-STOP_SIGNALS = tuple(
-    getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)
-)
-
-
 def interrupted_code(exc: BaseException) -> int:
     return 128 + int(getattr(exc, "signum", signal.SIGINT))
 
 
-@contextlib.contextmanager
-def stop_signals_as_interrupts() -> Iterator[None]:
-    """SIGINT, SIGTERM and SIGHUP raise :class:`~mrsweep.errors.Interrupted` in
-    the main thread, once: a second signal while the first is being handled
-    (finished chunks saved, workers stopped) is noted and otherwise ignored, so
-    the clean-up is not cut short into tracebacks."""
-    from mrsweep.errors import Interrupted
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    hit: list[int] = []
-
-    def handler(signum: int, frame: Any) -> None:
-        if hit:
-            with contextlib.suppress(Exception):
-                os.write(2, b"mrsweep: still stopping (saving what is finished)...\n")
-            return
-        hit.append(signum)
-        raise Interrupted(signum)
-
-    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
 #: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
 DELEGATED = ("report", "tune", "frf")
+#: The commands in the order the README and ``--help`` list them.
+COMMAND_ORDER = ("run", "validate", "simulate", "report", "tune", "frf", "verify")
 DEFAULT_OBJECTIVE = "z2_abs_integral"
 
 
@@ -125,6 +92,18 @@ def _printed_warnings() -> Iterator[None]:
 # ---------------------------------------------------------------- parser
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's defaults formatter, which appends "(default: X)" to a help text
+    that does not state its default already, except for a default that means
+    nothing by itself (an off flag, None: those helps say it in words)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The argument parser. ``command`` (the sub-command about to run) lets a
     delegated module add its own options through ``add_arguments(parser)``."""
@@ -134,12 +113,21 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="mrsweep",
         description="Monte Carlo sweeps of a two-mass vibration mount with an MR damper.",
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"mrsweep {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    r = sub.add_parser("run", help="run a sweep into an output directory of Parquet files")
-    r.add_argument("config", metavar="CONFIG", help="sweep config (TOML)")
+    def command_parser(name: str, help_text: str, **kw: Any) -> argparse.ArgumentParser:
+        return sub.add_parser(
+            name, help=help_text, description=help_text, formatter_class=HelpFormatter, **kw
+        )
+
+    config_help = "sweep config (TOML)"
+    objective_help = "metric to minimise"
+
+    r = command_parser("run", "run a sweep into an output directory of Parquet files")
+    r.add_argument("config", metavar="CONFIG", help=config_help)
     r.add_argument("-o", "--output", metavar="DIR", help="output directory (default: run.output)")
     r.add_argument(
         "-j", "--jobs", type=int, metavar="N", help="parallel workers (default: all cores)"
@@ -148,14 +136,19 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "--backend",
         choices=("threads", "loky", "dask"),
         default="threads",
-        help="joblib backend (default: threads; the core releases the GIL)",
+        help="joblib backend (threads: the core releases the GIL)",
     )
     r.add_argument(
         "--scheduler",
         metavar="ADDR",
-        help="Dask scheduler address (with --backend dask; none: a local cluster)",
+        help="Dask scheduler address, with --backend dask (default: a local cluster)",
     )
-    r.add_argument("--chunk-size", type=int, metavar="K", help="scenarios per chunk")
+    r.add_argument(
+        "--chunk-size",
+        type=int,
+        metavar="K",
+        help="scenarios per chunk (default: run.chunk_size, else ~5e6 RK4 steps a chunk)",
+    )
     mx = r.add_mutually_exclusive_group()
     mx.add_argument(
         "--resume", action="store_true", help="continue an interrupted run of this config"
@@ -167,54 +160,71 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         choices=metrics,
         default=DEFAULT_OBJECTIVE,
         metavar="METRIC",
-        help=f"metric the summary's best scenario minimises (default: {DEFAULT_OBJECTIVE})",
+        help="metric the summary's best scenario minimises",
     )
 
-    v = sub.add_parser(
-        "validate", help="check a config, print its scenarios and axes; writes nothing"
+    v = command_parser(
+        "validate", "check a config, print its scenarios, axes and estimated size; writes nothing"
     )
-    v.add_argument("config", metavar="CONFIG")
+    v.add_argument("config", metavar="CONFIG", help=config_help)
 
-    ver = sub.add_parser(
-        "verify", help="check a finished output directory: content hashes, checksums, ids"
+    ver = command_parser(
+        "verify", "check a finished output directory: content hashes, checksums, scenario ids"
     )
     ver.add_argument("dir", metavar="DIR", help="output directory of mrsweep run")
 
-    s = sub.add_parser("simulate", help="run one scenario and print its metrics (and trace)")
-    s.add_argument("config", metavar="CONFIG")
-    s.add_argument("--scenario", type=int, default=0, metavar="K", help="scenario id (default 0)")
-    s.add_argument("-o", "--output", metavar="FILE", help="write the trace (.parquet or .csv)")
+    s = command_parser("simulate", "run one scenario and print its metrics (and trace)")
+    s.add_argument("config", metavar="CONFIG", help=config_help)
+    s.add_argument("--scenario", type=int, default=0, metavar="K", help="scenario id")
+    s.add_argument(
+        "-o", "--output", metavar="FILE", help="write the trace (.parquet or .csv; default: none)"
+    )
     s.add_argument(
         "--every", type=int, default=1, metavar="K", help="keep every K-th step of the trace"
     )
-    s.add_argument("--plot", metavar="FILE.png", help="plot z0, z1, z2 and the command against t")
+    s.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="plot z0, z1, z2 and the command against t (default: no plot)",
+    )
 
-    rep = sub.add_parser(
-        "report", help="plots and a summary of a finished run", conflict_handler="resolve"
+    rep = command_parser(
+        "report", "plots and a summary of a finished run", conflict_handler="resolve"
     )
     rep.add_argument("dir", metavar="DIR", help="output directory of mrsweep run")
-    rep.add_argument("-o", "--output", metavar="OUTDIR", help="where the report goes")
-    rep.add_argument("--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC")
-
-    t = sub.add_parser(
-        "tune", help="PID gain search over the Monte Carlo disturbances", conflict_handler="resolve"
+    rep.add_argument(
+        "-o", "--output", metavar="OUTDIR", help="where the report goes (default: DIR/report)"
     )
-    t.add_argument("config", metavar="CONFIG")
-    t.add_argument("--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC")
-    t.add_argument("--budget", type=int, metavar="N", help="number of gain sets to evaluate")
-    t.add_argument("-o", "--output", metavar="FILE", help="TOML file for the best gains")
+    rep.add_argument(
+        "--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC",
+        help=objective_help,
+    )
+
+    t = command_parser(
+        "tune", "PID gain search over the Monte Carlo disturbances", conflict_handler="resolve"
+    )
+    t.add_argument("config", metavar="CONFIG", help=config_help)
+    t.add_argument(
+        "--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC",
+        help=objective_help,
+    )
+    t.add_argument(
+        "--budget", type=int, default=200, metavar="N", help="number of gain sets to evaluate"
+    )
+    t.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE",
+        help="TOML file for the best gains (default: <run.name>-tuned.toml)",
+    )
     t.add_argument(
         "-j", "--jobs", type=int, metavar="N", help="parallel workers (default: all cores)"
     )
 
-    f = sub.add_parser(
-        "frf", help="frequency response (transmissibility) of a config", conflict_handler="resolve"
+    f = command_parser(
+        "frf", "frequency response (transmissibility) of a config", conflict_handler="resolve"
     )
-    f.add_argument("config", metavar="CONFIG")
-    f.add_argument("--f-min", type=float, metavar="HZ", help="lowest frequency (Hz)")
-    f.add_argument("--f-max", type=float, metavar="HZ", help="highest frequency (Hz)")
-    f.add_argument("--points", type=int, metavar="N", help="number of frequencies")
-    f.add_argument("-o", "--output", metavar="FILE", help="output file")
+    f.add_argument("config", metavar="CONFIG", help=config_help)
 
     if command in DELEGATED:
         mod = _optional_module(command)
@@ -222,6 +232,42 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if callable(hook):
             hook({"report": rep, "tune": t, "frf": f}[command])
     return p
+
+
+def synopsis(width: int = 88) -> str:
+    """One usage line per command (wrapped at ``width``), from the parser
+    itself: the README's "Command line" block is this text (a test checks)."""
+    lines = []
+    for name in COMMAND_ORDER:
+        sub = _subparser(build_parser(name), name)
+        fmt = argparse.HelpFormatter(f"mrsweep {name}", width=10_000)
+        fmt.add_usage(None, sub._actions, sub._mutually_exclusive_groups, prefix="")
+        # Wrapped between whole options ("[--objective METRIC]" stays one piece).
+        tokens: list[str] = []
+        depth = 0
+        for word in fmt.format_help().split():
+            if depth > 0:
+                tokens[-1] += " " + word
+            else:
+                tokens.append(word)
+            depth += word.count("[") + word.count("(") - word.count("]") - word.count(")")
+        indent = " " * (len(f"mrsweep {name}") + 1)
+        line = tokens[0] + " " + tokens[1]
+        for tok in tokens[2:]:
+            if len(line) + 1 + len(tok) > width:
+                lines.append(line)
+                line = indent + tok
+            else:
+                line += " " + tok
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[name]
+    raise KeyError(name)
 
 
 def _optional_module(name: str) -> Any:
@@ -441,6 +487,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from mrsweep.errors import ConfigError
 
     try:
+        from mrsweep.signals import stop_signals_as_interrupts
+
         with stop_signals_as_interrupts(), _printed_warnings():
             return COMMANDS[args.command](args)
     except ConfigError as e:

@@ -416,8 +416,10 @@ def _analytic_of(params: Mapping[str, float], options: Mapping[str, str]) -> flo
 def _frame(cfg: Config, table: pd.DataFrame) -> pd.DataFrame:
     other = [k for k in cfg.swept_keys if k != "disturbance.freq_hz" and k in table.columns]
     analytic = np.full(len(table), np.nan)
+    amplitude = np.full(len(table), np.nan)
     for i, sid in enumerate(table["scenario_id"].to_numpy()):
         sc = cfg.scenario(int(sid))
+        amplitude[i] = sc.params.get("disturbance.amplitude", np.nan)
         b2 = _analytic_of(sc.params, sc.options)
         if b2 is not None:
             p = sc.params
@@ -436,6 +438,10 @@ def _frame(cfg: Config, table: pd.DataFrame) -> pd.DataFrame:
         "transmissibility": table["transmissibility"].to_numpy(dtype=float),
         "analytic": analytic,
         "status": table["status"].to_numpy(),
+        # The drive and whether the mount lifted off: past contact loss the
+        # "transmissibility" is not the linear mount's any more.
+        "amplitude": amplitude,
+        "contact_loss_fraction": table["contact_loss_fraction"].to_numpy(dtype=float),
     }
     for k in other:
         cols[k] = table[k].to_numpy()
@@ -445,11 +451,36 @@ def _frame(cfg: Config, table: pd.DataFrame) -> pd.DataFrame:
     return frame.sort_values(["case", *other, "freq_hz"], kind="stable").reset_index(drop=True)
 
 
+#: Columns of the frf frame that are not swept keys (everything else is).
+NOT_GROUP_KEYS = (
+    "case",
+    "freq_hz",
+    "transmissibility",
+    "analytic",
+    "status",
+    "replicate",
+    "amplitude",
+    "contact_loss_fraction",
+)
+
+
+def contact_loss_summary(g: pd.DataFrame) -> str | None:
+    """"contact lost from F Hz (up to P % of the time)" for one curve, or None."""
+    lost = g[(g["status"] == "ok") & (g["contact_loss_fraction"] > 0)]
+    if lost.empty:
+        return None
+    return (
+        f"contact lost from {lost['freq_hz'].min():.4g} Hz (up to "
+        f"{100 * lost['contact_loss_fraction'].max():.3g} % of the time): the mount lifts "
+        "off there, and z2_rms / z0_rms is no longer the linear transmissibility"
+    )
+
+
 def _groups(frame: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
     keys = [
         c
         for c in frame.columns
-        if c not in ("case", "freq_hz", "transmissibility", "analytic", "status", "replicate")
+        if c not in NOT_GROUP_KEYS
     ]
     out = []
     for case in dict.fromkeys(frame["case"]):
@@ -488,11 +519,7 @@ def _dense_analytic(
         if not np.isfinite(g["analytic"].to_numpy()).any():
             continue
         case = str(g["case"].iloc[0])
-        other = [
-            c
-            for c in g.columns
-            if c not in ("case", "freq_hz", "transmissibility", "analytic", "status", "replicate")
-        ]
+        other = [c for c in g.columns if c not in NOT_GROUP_KEYS]
         key = (case, tuple(sorted((k, float(g[k].iloc[0])) for k in other)))
         sc = ids.get(key)
         if sc is None:
@@ -530,10 +557,23 @@ def plot(
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
+    lost_marked = False
     for i, (label, g) in enumerate(_groups(frame)):
         color = f"C{i % 10}"
         m = g.groupby("freq_hz", sort=True)["transmissibility"].mean()
         ax.loglog(m.index.to_numpy(), m.to_numpy(), "-o", ms=3, lw=1.4, color=color, label=label)
+        if "contact_loss_fraction" in g:
+            lost = g.groupby("freq_hz", sort=True)["contact_loss_fraction"].max() > 0
+            if lost.any():
+                ax.loglog(
+                    m.index.to_numpy()[lost.to_numpy()],
+                    m.to_numpy()[lost.to_numpy()],
+                    "x",
+                    ms=7,
+                    color="k",
+                    label=None if lost_marked else "contact lost (mount lifts off)",
+                )
+                lost_marked = True
         if analytic and label in analytic:
             f, h = analytic[label]
             ax.loglog(f, h, "--", lw=1.0, color=color, label=f"{label}, analytic")
@@ -549,7 +589,11 @@ def plot(
             )
     ax.axhline(1.0, color="0.5", lw=0.8, alpha=0.6)
     ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("transmissibility z2_rms / z0_rms")
+    ax.set_ylabel("transmissibility z2_rms / z0_rms (1)")
+    amps = sorted(set(frame["amplitude"].dropna())) if "amplitude" in frame else []
+    if amps:
+        drive = ", ".join(f"{1e3 * a:.4g}" for a in amps)
+        title = (title + "\n" if title else "") + f"harmonic base motion, amplitude {drive} mm"
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     if title:
@@ -627,6 +671,9 @@ def main(args: argparse.Namespace) -> int:
     print(
         f"frf: {frame['case'].nunique()} case(s) x {points} frequencies in [{f_min:.4g}, {f_max:.4g}] Hz"
     )
+    for case, g in frame.groupby("case", sort=False, observed=True):
+        amps = ", ".join(f"{1e3 * a:.4g}" for a in sorted(set(g["amplitude"].dropna())))
+        print(f"  {case}: harmonic base motion of amplitude {amps} mm (phase 0)")
     for info in frame.attrs.get("frf", []):
         print(
             f"  {info['case']}: settle {info['settle_s']:.4g} s + window {info['window_s']:.4g} s"
@@ -638,6 +685,9 @@ def main(args: argparse.Namespace) -> int:
             print(
                 f"  {label}: peak {ok['transmissibility'].iloc[i]:.4g} at {ok['freq_hz'].iloc[i]:.4g} Hz"
             )
+        lost = contact_loss_summary(g)
+        if lost:
+            print(f"  {label}: {lost}")
         bad = int((g["status"] != "ok").sum())
         if bad:
             print(f"  {label}: {bad} frequencies diverged")

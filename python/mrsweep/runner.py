@@ -53,6 +53,7 @@ from mrsweep.output import (
     write_parquet_atomic,
 )
 from mrsweep.progress import progress_bar
+from mrsweep.signals import critical
 
 __all__ = ["BACKENDS", "ChunkError", "default_chunk_size", "read_results", "sweep"]
 
@@ -183,6 +184,9 @@ def default_chunk_size(cfg: Config, jobs: int) -> int:
 # ---------------------------------------------------------------- backends
 
 
+_DASK_LOGS = ("distributed", "tornado", "asyncio")
+
+
 @contextlib.contextmanager
 def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> Iterator[Any]:
     """A joblib.Parallel factory for the backend (setting up and closing Dask)."""
@@ -224,15 +228,30 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         # asyncio's own SIGINT handler there; replace it (see below).
         with contextlib.suppress(Exception):
             client.run(_ignore_terminal_signals)
+    def noisy() -> list[logging.Logger]:
+        """Dask's loggers and the event loop's (Dask sets some children's levels)."""
+        names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in _DASK_LOGS]
+        return [logging.getLogger(n) for n in {*names, *_DASK_LOGS}]
     try:
         with joblib.parallel_config(backend="dask"):
             yield make(-1, None)
+    except BaseException:
+        # Stopping mid-run: the tasks and connections dropped on the way down
+        # are expected, and their callbacks log from the event loop until the
+        # process exits; the caller reports the interruption or failure itself.
+        for lg in noisy():
+            lg.setLevel(logging.CRITICAL + 1)
+        raise
     finally:
         with contextlib.suppress(Exception):
             client.close()
         if cluster is not None:
             with contextlib.suppress(Exception):
                 cluster.close()
+        # A close cut short by the interruption leaves the client "closing", and
+        # its __del__ would try again on a closed loop (a traceback at exit).
+        with contextlib.suppress(Exception):
+            client.status = "closed"
 
 
 def _ignore_terminal_signals() -> None:
@@ -522,14 +541,15 @@ class _Session:
         """Writes one finished chunk (atomically); returns its scenario count."""
         table = self.builder.table(chunk, out)
         path = part_path(self.root, index, len(self.plan))
-        self.manifest.data["parts"][path.name] = write_parquet_atomic(table, path)
-        n = len(chunk)
-        self.steps += int(out["steps"])
-        self.done += n
-        self.computed += n
-        self.chunks += 1
-        if time.perf_counter() - self.last_write >= MANIFEST_INTERVAL:
-            self.record()
+        with critical():  # the part on disk and its count in the manifest go together
+            self.manifest.data["parts"][path.name] = write_parquet_atomic(table, path)
+            n = len(chunk)
+            self.steps += int(out["steps"])
+            self.done += n
+            self.computed += n
+            self.chunks += 1
+            if time.perf_counter() - self.last_write >= MANIFEST_INTERVAL:
+                self.record()
         return n
 
     def finish(self, status: str, error: str | None = None) -> None:
