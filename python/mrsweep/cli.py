@@ -26,6 +26,8 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+
+
 def interrupted_code(exc: BaseException) -> int:
     return 128 + int(getattr(exc, "signum", signal.SIGINT))
 
@@ -196,7 +198,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "-o", "--output", metavar="OUTDIR", help="where the report goes (default: DIR/report)"
     )
     rep.add_argument(
-        "--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC",
+        "--objective",
+        choices=metrics,
+        default=DEFAULT_OBJECTIVE,
+        metavar="METRIC",
         help=objective_help,
     )
 
@@ -205,7 +210,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     t.add_argument("config", metavar="CONFIG", help=config_help)
     t.add_argument(
-        "--objective", choices=metrics, default=DEFAULT_OBJECTIVE, metavar="METRIC",
+        "--objective",
+        choices=metrics,
+        default=DEFAULT_OBJECTIVE,
+        metavar="METRIC",
         help=objective_help,
     )
     t.add_argument(

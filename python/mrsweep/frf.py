@@ -465,7 +465,7 @@ NOT_GROUP_KEYS = (
 
 
 def contact_loss_summary(g: pd.DataFrame) -> str | None:
-    """"contact lost from F Hz (up to P % of the time)" for one curve, or None."""
+    """ "contact lost from F Hz (up to P % of the time)" for one curve, or None."""
     lost = g[(g["status"] == "ok") & (g["contact_loss_fraction"] > 0)]
     if lost.empty:
         return None
@@ -477,11 +477,7 @@ def contact_loss_summary(g: pd.DataFrame) -> str | None:
 
 
 def _groups(frame: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
-    keys = [
-        c
-        for c in frame.columns
-        if c not in NOT_GROUP_KEYS
-    ]
+    keys = [c for c in frame.columns if c not in NOT_GROUP_KEYS]
     out = []
     for case in dict.fromkeys(frame["case"]):
         sub = frame[frame["case"] == case]

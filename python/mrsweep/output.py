@@ -24,6 +24,7 @@ from __future__ import annotations
 import datetime as _dt
 import errno
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -277,7 +278,9 @@ def _column_numpy(col: pa.Array | pa.ChunkedArray) -> np.ndarray:
     if arr.null_count:
         return np.asarray(arr.to_pylist(), dtype=np.float64)
     dtype = _NUMPY_OF[arr.type]
-    return np.frombuffer(arr.buffers()[1], dtype=dtype, count=len(arr), offset=arr.offset * dtype.itemsize)
+    return np.frombuffer(
+        arr.buffers()[1], dtype=dtype, count=len(arr), offset=arr.offset * dtype.itemsize
+    )
 
 
 _NUMPY_OF = {
@@ -582,7 +585,11 @@ def check_dir_target(root: Path, key: str) -> None:
     root = Path(root)
     anc = _nearest_existing(root)
     if not anc.is_dir():
-        what = "is not a directory" if anc != Path(os.path.abspath(root)) else "exists and is not a directory"
+        what = (
+            "is not a directory"
+            if anc != Path(os.path.abspath(root))
+            else "exists and is not a directory"
+        )
         raise ConfigError(key, f"cannot write {str(root)!r}: {str(anc)!r} {what}")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise ConfigError(key, f"cannot write {str(root)!r}: {str(anc)!r} is not writable")
@@ -699,7 +706,9 @@ def manifest_plan(manifest: Mapping[str, Any]) -> Any:
         spans = [(int(c["first_id"]), int(c["n_scenarios"])) for c in manifest["cases"]]
         return ChunkPlan(spans, int(manifest["chunk_size"]))
     except (KeyError, TypeError, ValueError) as e:
-        raise ConfigError("run.output", f"manifest.json has no valid cases/chunk_size: {e}") from None
+        raise ConfigError(
+            "run.output", f"manifest.json has no valid cases/chunk_size: {e}"
+        ) from None
 
 
 @dataclass
@@ -875,9 +884,12 @@ def verify_output(root: Path) -> tuple[list[str], PartCheck, dict[str, Any]]:
     problems = [f"{p.name}: {why}" for p, why in found.bad.items()]
     if found.missing:
         plan = manifest_plan(manifest)
-        absent = [part_path(root, i, len(plan)).name for i in range(len(plan)) if i not in found.good]
-        shown = ", ".join(absent[:5]) + (", ..." if len(absent) > 5 else "")
-        problems.append(f"{len(absent)} of {found.total} parts missing or bad: {shown}")
+        absent = (
+            part_path(root, i, len(plan)).name for i in range(len(plan)) if i not in found.good
+        )
+        first = list(itertools.islice(absent, 5))
+        shown = ", ".join(first) + (", ..." if found.missing > 5 else "")
+        problems.append(f"{found.missing} of {found.total} parts missing or bad: {shown}")
     if manifest.get("status") != "complete":
         problems.append(f"the manifest says the run is {manifest.get('status')!r}")
     for k in (manifest.get("record") or {}).get("scenarios", []):

@@ -58,7 +58,7 @@ import pandas as pd
 
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.frf import analytic_transmissibility
-from mrsweep.output import check_dir_target
+from mrsweep.output import METRIC_UNITS, check_dir_target, command_unit, key_unit, metric_units
 
 OBJECTIVE = "z2_abs_integral"
 STUDY_RATIOS = {"27.7x (2.94 / 0.1062)": 2.94 / 0.1062, "18x (the study's conclusion)": 18.0}
@@ -391,8 +391,10 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
     ]
     if summary["name"] == STUDY_NAME:
         lines += [
-            ("The study: total displacement 2.94 -> 0.1062, i.e. "
-            f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."),
+            (
+                "The study: total displacement 2.94 -> 0.1062, i.e. "
+                f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."
+            ),
             "",
         ]
     for g, meta in summary["groups"].items():
@@ -507,7 +509,7 @@ def _timeseries(
             fontsize=9,
         )
         a2.plot(t, tr["cmd"], lw=0.8, color="C2")
-        a2.set_ylabel("command (β2, N·s/m)" if c["damper"].startswith("[") else "command")
+        a2.set_ylabel(f"damper command ({command_unit(cfg.case(c['name']).options)})")
         a2.set_xlabel("t (s)")
         a2.grid(True, alpha=0.3)
         name = f"timeseries-{_slug(c['name'])}.png"
@@ -519,11 +521,12 @@ def _timeseries(
         members = [(n, tr) for n, (gg, tr) in traces.items() if gg == g]
         if not members:
             continue
+        # Each case its own y-range: a shared one would clip the worst (passive-off).
         fig, axes = plt.subplots(
             len(members),
             1,
             sharex=True,
-            sharey=True,
+            sharey=False,
             figsize=(9, 1.25 * len(members) + 1),
             constrained_layout=True,
             squeeze=False,
@@ -534,8 +537,6 @@ def _timeseries(
             ax.plot(t, tr["z2"] * 1e3, lw=1.0, color="C3")
             ax.text(0.01, 0.85, n, transform=ax.transAxes, fontsize=8)
             ax.grid(True, alpha=0.3)
-        lim = max(float(np.nanmax(np.abs(tr["z0"]))) for _, tr in members) * 1e3 * 3
-        axes[0, 0].set_ylim(-lim, lim)
         axes[-1, 0].set_xlabel("t (s)")
         fig.supylabel("z0 (grey), z2 (red), mm", fontsize=9)
         fig.suptitle(f"{g}: object displacement, same disturbance for every case", fontsize=10)
@@ -572,7 +573,9 @@ def _distributions(
         ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=8)
         ax.set_xscale("log")
         ax.invert_yaxis()
-        ax.set_xlabel(f"{objective} (whiskers 5–95 %)")
+        ax.set_xlabel(
+            f"{objective} ({METRIC_UNITS.get(objective) or '1'}); box 25–75 %, whiskers 5–95 %"
+        )
         ax.set_title(f"{g}: {objective} over the replicates (* idealised actuator)", fontsize=10)
         ax.grid(True, axis="x", alpha=0.3, which="both")
         name = f"distribution-{_slug(g)}.png"
@@ -601,7 +604,10 @@ def _distributions(
             for (lab, v), col in zip(STUDY_RATIOS.items(), ("C3", "C1")):
                 ax.axvline(v, color=col, ls="--", lw=1, label=f"study: {lab}")
             ax.legend(loc="lower right", fontsize=8)
-            ax.set_xlabel(f"{ref} / case, per replicate ({objective}; > 1: better than passive)")
+            ax.set_xlabel(
+                f"{ref} / case, per replicate, of {objective} (1; > 1: better than passive); "
+                "box 25–75 %, whiskers 5–95 %"
+            )
             ax.set_title(
                 f"{g}: improvement over the passive mount (* idealised actuator)", fontsize=10
             )
@@ -640,12 +646,21 @@ def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str
             else None
         )
         im = ax.imshow(z, origin="lower", aspect="auto", norm=norm, cmap="viridis")
+        # At most ~12 labelled ticks an axis, slanted, so they do not overlap.
+        sx = max(1, len(med.columns) // 12)
+        sy = max(1, len(med.index) // 12)
         ax.set_xticks(
-            range(len(med.columns)), [f"{v:.3g}" for v in med.columns], rotation=45, fontsize=7
+            range(0, len(med.columns), sx),
+            [f"{v:.3g}" for v in med.columns[::sx]],
+            rotation=45,
+            ha="right",
+            fontsize=7,
         )
-        ax.set_yticks(range(len(med.index)), [f"{v:.3g}" for v in med.index], fontsize=7)
-        ax.set_xlabel(kx)
-        ax.set_ylabel(ky)
+        ax.set_yticks(
+            range(0, len(med.index), sy), [f"{v:.3g}" for v in med.index[::sy]], fontsize=7
+        )
+        ax.set_xlabel(f"{kx} ({key_unit(kx, cfg.cases) or '1'})")
+        ax.set_ylabel(f"{ky} ({key_unit(ky, cfg.cases) or '1'})")
         for i in range(z.shape[0]):
             for j in range(z.shape[1]):
                 d = int(div.iloc[i, j]) if div is not None else 0
@@ -656,7 +671,8 @@ def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str
         if np.isfinite(z).any():
             i, j = np.unravel_index(np.nanargmin(z), z.shape)
             ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="r", lw=2))
-        fig.colorbar(im, ax=ax, label=f"median {objective}")
+        unit = metric_units(cfg.cases).get(objective) or "1"
+        fig.colorbar(im, ax=ax, label=f"median {objective} ({unit})")
         others = [a.key for a in grid[2:]]
         ax.set_title(
             f"{c.name}: median {objective} over replicates"
@@ -822,7 +838,7 @@ def _transmissibility(
         ax.set_yscale("log")
         ax.axhline(1.0, color="0.5", lw=0.8)
         ax.set_xlabel("frequency (Hz)")
-        ax.set_ylabel("transmissibility z2_rms / z0_rms")
+        ax.set_ylabel("transmissibility z2_rms / z0_rms (1)")
         ax.set_title(
             f"{g} cases under harmonic base motion — {how}\n"
             "(markers: nonlinear model with its controller; dotted: linear analytic, passive)",

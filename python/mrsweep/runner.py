@@ -228,10 +228,12 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         # asyncio's own SIGINT handler there; replace it (see below).
         with contextlib.suppress(Exception):
             client.run(_ignore_terminal_signals)
+
     def noisy() -> list[logging.Logger]:
         """Dask's loggers and the event loop's (Dask sets some children's levels)."""
         names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in _DASK_LOGS]
         return [logging.getLogger(n) for n in {*names, *_DASK_LOGS}]
+
     try:
         with joblib.parallel_config(backend="dask"):
             yield make(-1, None)
@@ -279,7 +281,10 @@ def _terminal_signals_blocked() -> Iterator[None]:
 
     names = ("SIGINT", "SIGHUP")
     sigs = {getattr(signal, n) for n in names if hasattr(signal, n)}
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+    if (
+        not hasattr(signal, "pthread_sigmask")
+        or threading.current_thread() is not threading.main_thread()
+    ):
         yield
         return
     old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
