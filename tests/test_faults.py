@@ -666,3 +666,175 @@ def test_a_fifo_recorded_path_is_refused(tmp_path, reference):
     c.write_text(text + f'[disturbance]\nkind = "recorded"\npath = "{fifo}"\n')
     p = run_cli("validate", c, timeout=30)
     assert p.returncode == 2 and "is not a regular file" in p.stderr
+
+
+# ---------------------------------------------------------------- newcomer items
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_readme_synopsis_is_the_parser_s():
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("## Command line\n\n```\n", 1)[1].split("```", 1)[0]
+    assert block.rstrip("\n") == cli.synopsis()
+    for option in ("--case", "--seed", "--replications", "--keys", "--no-frf", "--every"):
+        assert option in block
+
+
+def test_every_argument_has_help_and_states_its_default():
+    for name in cli.COMMAND_ORDER:
+        sub = cli._subparser(cli.build_parser(name), name)
+        text = sub.format_help()
+        for action in sub._actions:
+            if action.dest in ("help", "version"):
+                continue
+            assert action.help, (name, action.dest)
+            if action.option_strings and action.default is not False and action.nargs != 0:
+                # stated by argparse's defaults formatter or in the help's own words
+                assert "default" in sub._get_formatter()._expand_help(action), (name, action.dest)
+        assert "(default: 200)" in text if name == "tune" else True
+
+
+def test_frf_states_its_amplitude_and_flags_contact_loss(tmp_path):
+    p = run_cli(
+        "frf",
+        ROOT / "examples" / "quick.toml",
+        "--points",
+        "3",
+        "--f-min",
+        "1",
+        "--f-max",
+        "30",
+        "-o",
+        tmp_path / "frf",
+        "--no-progress",
+    )
+    assert p.returncode == 0, p.stderr
+    assert "harmonic base motion of amplitude 10 mm" in p.stdout
+    assert "contact lost from" in p.stdout and "lifts off" in p.stdout
+    frame = pd.read_parquet(tmp_path / "frf" / "frf.parquet")
+    assert set(frame["amplitude"]) == {0.01}
+    assert (frame["contact_loss_fraction"] > 0).any()
+
+
+def _labelled(ax) -> list[str]:
+    """The axis labels an axes with data shows (a shared x shows on the last only)."""
+    out = []
+    for label in (ax.get_xlabel(), ax.get_ylabel()):
+        if label:
+            out.append(label)
+    return out
+
+
+def test_every_figure_has_units_on_its_axes(tmp_path, reference, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from mrsweep import frf, report
+
+    seen: list[tuple[str, list[str]]] = []
+    real = Figure.savefig
+
+    def check(fig, path, *a, **kw):
+        labels = []
+        for ax in fig.axes:
+            labels += _labelled(ax)
+        if fig._supylabel is not None:
+            labels.append(fig._supylabel.get_text())
+        seen.append((Path(path).name, labels))
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", check)
+    cfg, _ = reference
+    out = sweep(cfg, output=tmp_path / "out", jobs=2, progress=False)
+    report.make_report(out, tmp_path / "rep", frf=False)
+    cli.plot_trace(simulate(cfg, 0, every=10).trace, tmp_path / "t.png", command_unit="N*s/m")
+    frame = frf.frequency_response(cfg, 2.0, 20.0, 3, progress=False)
+    frf.plot(frame, tmp_path / "frf.png")
+    names = {n for n, _ in seen}
+    assert {"t.png", "frf.png"} <= names and any(n.startswith("heatmap") for n in names)
+    assert any(n.startswith("distribution") for n in names)
+    for name, labels in seen:
+        assert labels, name
+        for label in labels:
+            assert re.search(r"\([^()]*\)|, mm$", label), (name, label)
+
+
+# ---------------------------------------------------------------- tune
+
+TUNE = CONFIG.replace(
+    "kp = { geomspace = [1e4, 1e6, 4] }\nkd = { geomspace = [1e2, 1e4, 3] }",
+    "kp = 1e5\nki = 0.0\nkd = 1e3",
+)
+
+
+def write_tune_config(path: Path, reps: int = 1, t_end: float = 0.1) -> Path:
+    path.write_text(TUNE.format(m2=500.0, reps=reps, t_end=t_end))
+    return path
+
+
+def tune_cli(capsys, *args: object) -> tuple[int, str]:
+    """``mrsweep tune`` in this process (the subprocess start would dominate)."""
+    rc = cli.main(["tune", *map(str, args), "--no-progress", "-j", "1"])
+    return rc, capsys.readouterr().err
+
+
+def test_tune_honours_the_budget_exactly(tmp_path, capsys):
+    cfg = write_tune_config(tmp_path / "t.toml")
+    out = tmp_path / "g.toml"
+    rc, err = tune_cli(capsys, cfg, "--budget", "11", "-o", out)
+    assert rc == 0, err
+    assert "# evaluations: 11" in out.read_text()  # 8 coarse (2 per key) + 3 Nelder-Mead
+    rc, err = tune_cli(capsys, cfg, "--budget", "3", "-o", tmp_path / "h.toml")
+    assert rc == 2 and not (tmp_path / "h.toml").exists()
+    assert error_lines(err) == [
+        (
+            "mrsweep: error: --budget: must be at least 8 to tune 3 keys (a coarse grid of 2 "
+            "values per key), got 3"
+        )
+    ]
+
+
+def test_tune_refuses_to_overwrite_without_the_flag(tmp_path, capsys, monkeypatch):
+    cfg = write_tune_config(tmp_path / "t.toml")
+    out = tmp_path / "g.toml"
+    out.write_text("# mine\n")
+    rc, err = tune_cli(capsys, cfg, "--budget", "8", "-o", out)
+    assert rc == 2 and "already exists; use --overwrite" in err
+    assert out.read_text() == "# mine\n"
+    monkeypatch.chdir(tmp_path)
+    default = tmp_path / "faults-tuned.toml"  # <run.name>-tuned.toml in the current directory
+    default.write_text("# mine\n")
+    rc, err = tune_cli(capsys, cfg, "--budget", "8")
+    assert rc == 2 and "faults-tuned.toml' already exists" in err
+    rc, err = tune_cli(capsys, cfg, "--budget", "8", "--overwrite")
+    assert rc == 0, err
+    assert "# evaluations: 8" in default.read_text()
+
+
+def test_tune_keeps_its_best_point_on_ctrl_c(tmp_path):
+    cfg = write_tune_config(tmp_path / "t.toml", reps=8, t_end=0.3)
+    out = tmp_path / "g.toml"
+    proc = subprocess.Popen(
+        mrsweep_cmd("tune", cfg, "--budget", "400", "-o", out, "-j", "1"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    for line in proc.stderr:  # progress lines; Nelder-Mead has started after "coarse best"
+        if "coarse best" in line:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _stdout, rest = proc.communicate(timeout=60)
+    assert proc.returncode == 130, rest
+    assert "mrsweep: interrupted; the best of" in rest and "Traceback" not in rest
+    text = out.read_text()
+    assert "(interrupted: the best so far)" in text and "[controller]" in text
+    import tomllib
+
+    gains = tomllib.loads(text)["controller"]
+    assert set(gains) == {"kp", "ki", "kd"}
+    evaluations = int(re.search(r"# evaluations: (\d+)", text)[1])
+    assert 27 <= evaluations < 400  # the coarse grid (3 per key) done, stopped in Nelder-Mead

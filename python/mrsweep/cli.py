@@ -101,7 +101,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+        d = action.default
+        if "default" in text or d is None or d is False or d == argparse.SUPPRESS:
             return text
         return super()._get_help_string(action)
 

@@ -643,7 +643,12 @@ def add_arguments(parser: Any) -> None:
         metavar="R",
         help="disturbance replicates per evaluation (default run.replications)",
     )
-    parser.add_argument("--seed", type=int, metavar="S", help="run.seed of the tuning replicates")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        metavar="S",
+        help="run.seed of the tuning replicates (default: the config's run.seed)",
+    )
     parser.add_argument(
         "--keys",
         metavar="K1,K2",
