@@ -17,9 +17,12 @@ the damper model and the controller).
 from __future__ import annotations
 
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from mrsweep.errors import ConfigError
 
@@ -36,6 +39,12 @@ TRACE_ROW_BYTES = 12 * 8
 MAX_TRACE_BYTES = 2 << 30
 
 
+#: Calibration: RK4 steps per scenario and scenarios per case of the short
+#: timing run ``validate`` makes of every case.
+CALIBRATION_STEPS = 2_000
+CALIBRATION_SCENARIOS = 4
+
+
 @dataclass(frozen=True)
 class Estimate:
     scenarios: int
@@ -43,13 +52,17 @@ class Estimate:
     table_bytes: int
     seconds: float
     jobs: int
+    #: RK4 steps per second per core the time assumes; measured when calibrated.
+    rate: float = NOMINAL_STEPS_PER_SECOND
+    calibrated: bool = False
 
     def describe(self) -> str:
+        how = "measured on a short run of every case" if self.calibrated else "nominal"
         return (
             f"estimated output: at most {human_bytes(self.table_bytes)}; "
             f"estimated run time: about {human_seconds(self.seconds)} on {self.jobs} "
-            f"core{'s' * (self.jobs != 1)} ({self.steps:.3g} RK4 steps at a nominal "
-            f"{NOMINAL_STEPS_PER_SECOND / 1e6:.0f} M steps/s per core)"
+            f"core{'s' * (self.jobs != 1)} ({self.steps:.3g} RK4 steps at "
+            f"{self.rate / 1e6:.3g} M steps/s per core, {how})"
         )
 
 
@@ -96,7 +109,33 @@ def row_bytes(cfg: Any) -> int:
     return 8 * (4 + len(cfg.swept_keys) + n_metrics() + 1) + 2 * 4
 
 
-def estimate(cfg: Any, jobs: int, chunk_size: int | None = None) -> Estimate:
+def case_rate(case: Any, cfg: Any) -> float:
+    """RK4 steps per second of one core on ``case``: a few of its scenarios,
+    cut to ``CALIBRATION_STEPS`` steps, through the core (disturbances such as
+    band-limited noise cost ten times a harmonic's)."""
+    from mrsweep import _core
+
+    n = min(CALIBRATION_SCENARIOS, case.n_scenarios)
+    ch = cfg.chunk(case.first_id, case.first_id + n)
+    params = dict(case.params)
+    columns = dict(ch.columns)
+    dt = float(np.min(columns["run.dt"])) if "run.dt" in columns else params["run.dt"]
+    t_end = min(_steps(case), CALIBRATION_STEPS) * dt
+    params.update({"run.t_end": t_end, "run.t_start_metrics": 0.0, "run.dt": dt})
+    for key in ("run.t_end", "run.t_start_metrics", "run.dt"):
+        if key in columns:
+            columns[key] = np.full(n, params[key])
+    t0 = time.perf_counter()
+    out = _core.run_batch(case.options, params, columns, ch.seed, case.arrays or None)
+    wall = time.perf_counter() - t0
+    return float(out["steps"]) / wall if wall > 0 and out["steps"] else NOMINAL_STEPS_PER_SECOND
+
+
+def estimate(
+    cfg: Any, jobs: int, chunk_size: int | None = None, calibrate: bool = False
+) -> Estimate:
+    """Table size (always) and run time: at the nominal rate, or with
+    ``calibrate`` at each case's rate measured by :func:`case_rate`."""
     from mrsweep.runner import default_chunk_size
 
     size = chunk_size or cfg.chunk_size or default_chunk_size(cfg, jobs)
@@ -104,8 +143,19 @@ def estimate(cfg: Any, jobs: int, chunk_size: int | None = None) -> Estimate:
     steps = sum(c.n_scenarios * _steps(c) for c in cfg.cases)
     columns = 5 + len(cfg.swept_keys) + n_metrics() + 2
     table = cfg.n_scenarios * row_bytes(cfg) + parts * (1024 + PART_OVERHEAD_PER_COLUMN * columns)
-    seconds = steps / (NOMINAL_STEPS_PER_SECOND * max(1, jobs))
-    return Estimate(cfg.n_scenarios, steps, int(table), seconds, max(1, jobs))
+    jobs = max(1, jobs)
+    core_seconds = steps / NOMINAL_STEPS_PER_SECOND
+    calibrated = False
+    if calibrate:
+        try:
+            core_seconds = sum(
+                c.n_scenarios * _steps(c) / case_rate(c, cfg) for c in cfg.cases if c.n_scenarios
+            )
+            calibrated = True
+        except (ValueError, KeyError):  # a case the short run cannot take: stay nominal
+            pass
+    rate = steps / core_seconds if core_seconds > 0 else NOMINAL_STEPS_PER_SECOND
+    return Estimate(cfg.n_scenarios, steps, int(table), core_seconds / jobs, jobs, rate, calibrated)
 
 
 def axes_text(cfg: Any) -> str:

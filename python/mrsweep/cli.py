@@ -312,7 +312,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     print(cfg.describe())
     print(f"{cfg.n_scenarios} scenarios")
-    print(estimate(cfg, available_cores()).describe())
+    print(estimate(cfg, available_cores(), calibrate=True).describe())
     if cfg.n_scenarios > MAX_RUN_SCENARIOS:
         print(f"note: more than the {MAX_RUN_SCENARIOS:,} scenarios one run may have")
     return EXIT_OK
