@@ -838,3 +838,23 @@ def test_tune_keeps_its_best_point_on_ctrl_c(tmp_path):
     assert set(gains) == {"kp", "ki", "kd"}
     evaluations = int(re.search(r"# evaluations: (\d+)", text)[1])
     assert 27 <= evaluations < 400  # the coarse grid (3 per key) done, stopped in Nelder-Mead
+
+
+def test_ctrl_c_stops_a_long_simulate_at_once(tmp_path, reference):
+    """10^8 steps in one call into the core: SIGINT is handled while it runs."""
+    cfg, _ = reference
+    long = tmp_path / "long.toml"
+    long.write_text(cfg.read_text().replace("t_end = 0.5", "t_end = 1e4"))
+    proc = subprocess.Popen(
+        mrsweep_cmd("simulate", long, "--every", "0"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.0)  # past the start-up, inside the core
+    assert proc.poll() is None
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and error_lines(err) == ["mrsweep: interrupted"]
+    assert time.monotonic() - t0 < 5

@@ -71,3 +71,27 @@ def critical() -> Iterator[None]:
             _state["pending"] = None
             _state["hit"] = signum
             raise Interrupted(signum)
+
+
+def interruptible(fn: Any, *args: Any) -> Any:
+    """``fn(*args)`` in a helper thread while the main thread waits in short
+    steps, so Ctrl-C (or SIGTERM) stops the wait at once even when ``fn`` is a
+    long call into the core that holds no GIL but cannot see signals. The
+    abandoned call finishes in the background (its thread is a daemon)."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args)
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn(*args)
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            box["error"] = e
+
+    t = threading.Thread(target=target, name="mrsweep-core-call", daemon=True)
+    t.start()
+    while t.is_alive():
+        t.join(0.05)
+    if "error" in box:
+        raise box["error"]
+    return box["value"]

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 from mrsweep import _core
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError
+from mrsweep.signals import interruptible
 
 if TYPE_CHECKING:  # pandas costs ~0.3 s to import; `mrsweep run` never needs it
     import pandas as pd
@@ -92,8 +93,9 @@ def simulate(
         raise ConfigError("scenario", f"must be in [0, {cfg.n_scenarios}), got {scenario}")
     sc = cfg.scenario(scenario)
     try:
-        metrics, trace = _core.simulate(
-            sc.options, sc.params, int(sc.seed), every, sc.arrays or None
+        # In a helper thread: a long scenario stays interruptible (Ctrl-C).
+        metrics, trace = interruptible(
+            _core.simulate, sc.options, sc.params, int(sc.seed), every, sc.arrays or None
         )
     except ValueError as exc:
         raise core_error(exc) from None

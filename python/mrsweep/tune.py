@@ -47,11 +47,20 @@ Stage 2, local — scipy's Nelder–Mead from the best grid point
     ``_core.run_batch`` (split over ``jobs`` threads, the GIL released).
     The rest of the budget is Nelder–Mead's ``maxfev``.
 
+Budget
+    ``budget`` counts the evaluations after the untuned one: the coarse grid
+    plus Nelder–Mead, never more (fewer only when Nelder–Mead converges
+    first). A budget below 2^d (a grid of two values per key) is refused.
+    Ctrl-C (or SIGTERM) stops the search and keeps the best gain set
+    evaluated so far (``TuneResult.interrupted``); ``mrsweep tune`` writes it
+    and exits 130 (143).
+
 Output
     :class:`TuneResult` (best gains, objective, the untuned objective, the
     history of every evaluation); ``mrsweep tune`` writes the best gains as
     TOML (``[controller]`` kp = …) with the objective and the config hash as
-    comments, to ``-o`` (default ``<run name>-tuned.toml``).
+    comments, to ``-o`` (default ``<run name>-tuned.toml``), checked before the
+    search starts; an existing file is refused unless ``--overwrite``.
 """
 
 from __future__ import annotations
