@@ -841,17 +841,17 @@ def test_tune_keeps_its_best_point_on_ctrl_c(tmp_path):
 
 
 def test_ctrl_c_stops_a_long_simulate_at_once(tmp_path, reference):
-    """10^8 steps in one call into the core: SIGINT is handled while it runs."""
+    """10^9 steps in one call into the core: SIGINT is handled while it runs."""
     cfg, _ = reference
     long = tmp_path / "long.toml"
-    long.write_text(cfg.read_text().replace("t_end = 0.5", "t_end = 1e4"))
+    long.write_text(cfg.read_text().replace("t_end = 0.5", "t_end = 1e5"))
     proc = subprocess.Popen(
         mrsweep_cmd("simulate", long, "--every", "0"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(2.0)  # past the start-up, inside the core
+    time.sleep(6.0)  # past the start-up (slow on a loaded machine), inside the core
     assert proc.poll() is None
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
