@@ -858,3 +858,23 @@ def test_ctrl_c_stops_a_long_simulate_at_once(tmp_path, reference):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and error_lines(err) == ["mrsweep: interrupted"]
     assert time.monotonic() - t0 < 5
+
+
+def test_the_readme_python_snippet_runs_right_after_the_quick_start(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    snippet = readme.split("## Python\n\n```python\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    quick = run_cli("run", "examples/quick.toml", "--no-progress", cwd=tmp_path)
+    assert quick.returncode == 0, quick.stderr  # results/quick now exists
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    p = subprocess.run(
+        [sys.executable, "-c", snippet],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        env=env,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "controller.kp" in p.stdout
