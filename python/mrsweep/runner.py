@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -99,16 +100,33 @@ PARENT_POLL = 0.25
 _watching: list[int] = []  # the parent pid this worker process watches (set once)
 
 
+def _die_with_parent() -> None:
+    """Linux: the kernel SIGKILLs this process when its parent dies (prctl
+    PR_SET_PDEATHSIG), even if this process is stuck where no Python thread runs."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+
+
 def _watch_parent(parent: int) -> None:
     """In a worker process (loky, a local Dask worker): exit as soon as the sweep's
     process is gone, however it went (SIGKILL included: the kernel then re-parents
     this process), so no worker outlives the command. Ctrl-C in the terminal goes
     to the whole process group; the sweep handles it, so the worker ignores it."""
-    if os.getpid() == parent or _watching or os.getppid() != parent:
+    if os.getpid() == parent or _watching:
         return
+    if os.getppid() != parent:  # gone while this worker was still starting up
+        os._exit(1)
     _watching.append(parent)
     import signal
     import threading
+
+    _die_with_parent()
 
     with contextlib.suppress(ValueError):  # not this process's main thread (Dask)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
