@@ -602,6 +602,26 @@ def test_a_huge_grid_is_refused_in_flat_memory(tmp_path, n, n2, reps, named):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_table_larger_than_the_free_disk_is_refused_up_front(tmp_path, reference):
+    cfg, _ = reference
+    d = tmp_path / "tiny"
+    d.mkdir()
+    if not mount_tmpfs(d, "size=256k"):
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        p = run_cli("run", cfg, "-o", d / "out", "--no-progress")
+        assert p.returncode == 2
+        (line,) = error_lines(p.stderr)
+        assert line.startswith("mrsweep: error: run.output: the sweep's table would take up to")
+        assert (
+            "controller.kp (4 values) x controller.kd (3 values) x run.replications (100)" in line
+        )
+        assert "free on" in line
+        assert os.listdir(d) == []
+    finally:
+        subprocess.run(["umount", str(d)], check=False)
+
+
 def test_the_chunk_plan_is_computed_not_stored():
     spans = [(0, 10), (10, 0), (10, 7), (17, 1)]
 
