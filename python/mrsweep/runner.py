@@ -531,6 +531,9 @@ class _Session:
     chunks: int = 0
     t0: float = field(default_factory=time.perf_counter)
     last_write: float = 0.0
+    #: Seconds between manifest writes: MANIFEST_INTERVAL, or 20 times the last
+    #: write's duration when the manifest (its part hashes) has grown large.
+    interval: float = MANIFEST_INTERVAL
 
     def start(self, done: set[int]) -> None:
         self.chunks = len(done)
@@ -557,8 +560,11 @@ class _Session:
         )
         if final:
             m["timings"]["finished"] = now_iso()
+        t_write = time.perf_counter()
         self.manifest.write()
-        self.last_write = time.perf_counter()
+        now = time.perf_counter()
+        self.interval = max(MANIFEST_INTERVAL, 20.0 * (now - t_write))
+        self.last_write = now
 
     def write_part(self, index: int, chunk: Any, out: dict[str, Any]) -> int:
         """Writes one finished chunk (atomically); returns its scenario count."""
@@ -571,7 +577,7 @@ class _Session:
             self.done += n
             self.computed += n
             self.chunks += 1
-            if time.perf_counter() - self.last_write >= MANIFEST_INTERVAL:
+            if time.perf_counter() - self.last_write >= self.interval:
                 self.record()
         return n
 
