@@ -244,6 +244,7 @@ def test_a_partial_run_is_refused_unless_asked_for(tmp_path, reference):
     assert ok.returncode == 0, ok.stderr
     first = (tmp_path / "r2" / "summary.md").read_text().splitlines()[0]
     assert first.startswith(f"**partial: {4 * n_done} of 1200 scenarios")
+    assert ok.stdout.startswith(f"partial: {4 * n_done} of 1200 scenarios")
 
 
 # ---------------------------------------------------------------- integrity

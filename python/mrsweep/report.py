@@ -1080,5 +1080,8 @@ def main(args: Any) -> int:
         precision=getattr(args, "precision", PRECISION),
         allow_partial=getattr(args, "allow_partial", False),
     )
+    partial = json.loads((out / "summary.json").read_text(encoding="utf-8")).get("partial")
+    if partial:
+        print(partial)
     print(f"report: {out / 'summary.md'}")
     return 0
