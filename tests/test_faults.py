@@ -78,6 +78,18 @@ def run_cli(*args: object, timeout: float = 120, **kw) -> subprocess.CompletedPr
     )
 
 
+def in_process(*args: object) -> subprocess.CompletedProcess:
+    """``mrsweep ARGS`` through ``cli.main`` in this process (no interpreter start-up);
+    the same exit code and output as the command."""
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main([str(a) for a in args])
+    return subprocess.CompletedProcess(list(map(str, args)), rc, out.getvalue(), err.getvalue())
+
+
 def error_lines(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ln.strip()]
 
@@ -194,19 +206,19 @@ def test_a_foreign_part_is_refused_by_readers_and_recomputed_on_resume(tmp_path,
         match=f"{victim.name} does not belong to this run: it belongs to another config",
     ):
         read_results(out)
-    rep = run_cli("report", out, "--no-frf", "-o", tmp_path / "rep")
+    rep = in_process("report", out, "--no-frf", "-o", tmp_path / "rep")
     assert rep.returncode == 2 and "another config" in rep.stderr
     assert len(error_lines(rep.stderr)) == 1 and not (tmp_path / "rep").exists()
-    ver = run_cli("verify", out)
+    ver = in_process("verify", out)
     assert ver.returncode == 1 and f"{victim.name}: it belongs to another config" in ver.stderr
 
-    res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+    res = in_process("run", cfg, "-o", out, "--resume", "--no-progress")
     assert res.returncode == 0, res.stderr
     assert (
         f"mrsweep: warning: recomputing {victim.name}: it belongs to another config" in res.stderr
     )
     same_table(out, ref)
-    assert run_cli("verify", out).returncode == 0
+    assert in_process("verify", out).returncode == 0
 
 
 def test_a_partial_run_is_refused_unless_asked_for(tmp_path, reference):
@@ -237,10 +249,10 @@ def test_a_partial_run_is_refused_unless_asked_for(tmp_path, reference):
     pd.testing.assert_frame_equal(
         part, ref[ref.scenario_id.isin(part.scenario_id)].reset_index(drop=True), check_exact=True
     )
-    refused = run_cli("report", out, "--no-frf", "-o", tmp_path / "r1")
+    refused = in_process("report", out, "--no-frf", "-o", tmp_path / "r1")
     assert refused.returncode == 2 and "--resume" in refused.stderr
     assert not (tmp_path / "r1").exists()
-    ok = run_cli("report", out, "--no-frf", "--allow-partial", "-o", tmp_path / "r2")
+    ok = in_process("report", out, "--no-frf", "--allow-partial", "-o", tmp_path / "r2")
     assert ok.returncode == 0, ok.stderr
     first = (tmp_path / "r2" / "summary.md").read_text().splitlines()[0]
     assert first.startswith(f"**partial: {4 * n_done} of 1200 scenarios")
@@ -262,7 +274,7 @@ def test_a_corrupted_part_is_found_and_recomputed(tmp_path, reference):
     data[mid : mid + 64] = bytes(b ^ 0x5A for b in data[mid : mid + 64])
     victim.write_bytes(bytes(data))
 
-    ver = run_cli("verify", out)
+    ver = in_process("verify", out)
     assert ver.returncode == 1
     # The middle of a small part is its footer's statistics or a data page:
     # unreadable, a bad page CRC or (else) a content hash that differs.
@@ -271,11 +283,11 @@ def test_a_corrupted_part_is_found_and_recomputed(tmp_path, reference):
     with pytest.raises(OutputError, match="damaged|does not belong"):
         read_results(out)
 
-    res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+    res = in_process("run", cfg, "-o", out, "--resume", "--no-progress")
     assert res.returncode == 0, res.stderr
     assert re.search(f"warning: recomputing {victim.name}: {why}", res.stderr), res.stderr
     same_table(out, ref)
-    ok = run_cli("verify", out)
+    ok = in_process("verify", out)
     assert ok.returncode == 0 and "ok — 1200 scenarios in 300 parts" in ok.stdout
 
 
@@ -321,7 +333,7 @@ def test_sigterm_with_loky_keeps_chunks_and_stops_the_workers(tmp_path, referenc
     assert wait_dead(workers) == []
     m = manifest(out)
     assert m["status"] == "interrupted" and m["chunks"]["done"] == len(parts(out)) < 300
-    res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress", "-j", "2")
+    res = in_process("run", cfg, "-o", out, "--resume", "--no-progress", "-j", "2")
     assert res.returncode == 0, res.stderr
     same_table(out, ref)
 
@@ -341,7 +353,7 @@ def test_sighup_is_an_interruption_too(tmp_path, reference):
     assert "interrupted by SIGHUP; " in proc.stderr.read()
     proc.stderr.close()
     assert manifest(out)["status"] == "interrupted"
-    assert run_cli("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
+    assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
 
 
@@ -360,7 +372,7 @@ def test_sigkill_of_the_parent_takes_the_loky_workers_down(tmp_path, reference):
     proc.wait(timeout=30)
     assert wait_dead(workers) == []  # each worker watches its parent
     assert manifest(out)["status"] == "running"  # SIGKILL leaves no chance to say otherwise
-    assert run_cli("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
+    assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
 
 
@@ -388,7 +400,7 @@ def test_double_ctrl_c_under_dask_is_quiet(tmp_path, reference):
     assert "mrsweep: interrupted; " in err
     assert wait_dead(workers) == []
     assert manifest(out)["status"] == "interrupted"
-    assert run_cli("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
+    assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
 
 
@@ -409,7 +421,7 @@ def test_output_paths_are_checked_before_simulating(tmp_path, reference):
     ]
     for args in cases:
         t0 = time.monotonic()
-        p = run_cli(*args)
+        p = in_process(*args)
         assert p.returncode == 2, (args, p.stderr)
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and lines[0].startswith("mrsweep: error: "), (args, p.stderr)
@@ -448,7 +460,7 @@ def test_a_read_only_directory_gives_one_line_in_every_writing_command(
         ("frf", cfg, "-o", read_only_dir / "frf"),
     ]
     for args in cases:
-        p = run_cli(*args)
+        p = in_process(*args)
         assert p.returncode == 2, (args, p.stderr)
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and "is not writable" in lines[0], (args, p.stderr)
@@ -515,7 +527,7 @@ def test_a_real_full_tmpfs(tmp_path, reference):
         filler.unlink()
         m = manifest(out)
         assert m["status"] == "failed" and "No space left on device" in m["error"]
-        res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+        res = in_process("run", cfg, "-o", out, "--resume", "--no-progress")
         assert res.returncode == 0, res.stderr
         same_table(out, ref)
     finally:
@@ -610,7 +622,7 @@ def test_a_table_larger_than_the_free_disk_is_refused_up_front(tmp_path, referen
     if not mount_tmpfs(d, "size=256k"):
         pytest.skip("cannot mount a tmpfs here")
     try:
-        p = run_cli("run", cfg, "-o", d / "out", "--no-progress")
+        p = in_process("run", cfg, "-o", d / "out", "--no-progress")
         assert p.returncode == 2
         (line,) = error_lines(p.stderr)
         assert line.startswith("mrsweep: error: run.output: the sweep's table would take up to")
