@@ -532,6 +532,19 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mrsweep`` command; returns the exit code."""
+    from mrsweep.signals import stop_signals_as_interrupts
+
+    # From the first moment: a signal while the parser (or a config) loads is
+    # an interruption like any other, not a traceback.
+    with stop_signals_as_interrupts():
+        try:
+            return _main(argv)
+        except KeyboardInterrupt as e:
+            print("mrsweep: interrupted", file=sys.stderr, flush=True)
+            return interrupted_code(e)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser(_command_of(argv)).parse_args(argv)
@@ -542,9 +555,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from mrsweep.errors import ConfigError
 
     try:
-        from mrsweep.signals import stop_signals_as_interrupts
-
-        with stop_signals_as_interrupts(), _printed_warnings():
+        with _printed_warnings():
             return COMMANDS[args.command](args)
     except ConfigError as e:
         _err(_config_error_text(e))
