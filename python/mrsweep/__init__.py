@@ -7,7 +7,7 @@ expands sweeps, drives them across cores and writes Parquet.
 from mrsweep._core import __version__
 from mrsweep.config import Config, load_config
 from mrsweep.design import expand
-from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.errors import ConfigError, MrsweepWarning, OutputError
 from mrsweep.runner import read_results, sweep
 from mrsweep.sensitivity import sensitivity
 from mrsweep.simulation import METRIC_NAMES, SimulationResult, simulate
@@ -17,6 +17,7 @@ __all__ = [
     "Config",
     "ConfigError",
     "MrsweepWarning",
+    "OutputError",
     "SimulationResult",
     "__version__",
     "expand",

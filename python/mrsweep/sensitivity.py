@@ -340,11 +340,13 @@ def run_sensitivity(
 
 def add_arguments(parser: Any) -> None:
     """Options of ``mrsweep sensitivity`` (the CLI calls this hook)."""
-    parser.add_argument("--case", metavar="NAME", help="only this case")
+    parser.add_argument("--case", metavar="NAME", help="only this case (default: every case)")
     parser.add_argument(
         "--confidence", type=float, default=CONFIDENCE, help="confidence level (default 0.95)"
     )
-    parser.add_argument("--plot", metavar="FILE.png", help="bar chart of S1 and ST per case")
+    parser.add_argument(
+        "--plot", metavar="FILE.png", help="bar chart of S1 and ST per case (default: none)"
+    )
 
 
 def plot_indices(results: Sequence[SensitivityResult], path: Path) -> None:
