@@ -151,6 +151,8 @@ fn bilateral_response_is_the_analytic_steady_state() {
 /// e = −y, I⁺ = I + h·e, D = N·(e − F), F⁺ = F + h·N·(e − F),
 /// u = bias + Kp·e + Ki·I⁺ + Kd·D, cmd = clamp(u), and the anti-windup's
 /// integrator update. Returns the commands.
+/// Also returns how many samples were above / below the range with the
+/// error pulling the output back in (where clamping must integrate).
 fn pid_by_hand(
     y: &[f64],
     h: f64,
@@ -159,10 +161,11 @@ fn pid_by_hand(
     kd: f64,
     bias: f64,
     anti_windup: &str,
-) -> Vec<f64> {
+) -> (Vec<f64>, [usize; 2]) {
     let (n, kb) = (100.0, 1e-3);
     let (mut integral, mut filter) = (0.0, 0.0);
     let mut out = Vec::with_capacity(y.len());
+    let mut unwinding = [0, 0];
     for &yk in y {
         let e = -yk;
         let next_integral = integral + h * e;
@@ -170,6 +173,8 @@ fn pid_by_hand(
         filter += h * n * (e - filter);
         let raw = bias + kp * e + ki * next_integral + kd * derivative;
         let cmd = raw.clamp(BETA_MIN, BETA_MAX);
+        unwinding[0] += (raw > BETA_MAX && ki * e < 0.0) as usize;
+        unwinding[1] += (raw < BETA_MIN && ki * e > 0.0) as usize;
         integral = match anti_windup {
             // Hold the integrator while saturated and the error pushes further out.
             "clamping" if (raw > BETA_MAX && ki * e > 0.0) || (raw < BETA_MIN && ki * e < 0.0) => {
@@ -180,15 +185,21 @@ fn pid_by_hand(
         };
         out.push(cmd);
     }
-    out
+    (out, unwinding)
 }
 
 #[test]
 fn pid_command_is_the_difference_equation_stepped_by_hand() {
     // Gains large enough to saturate at both ends, so the clamp and each
-    // anti-windup rule are exercised; every step is a sample (h = dt).
-    let (kp, ki, kd, bias) = (3e7, 1e7, 2e4, 1000.0);
-    for measure in ["z2", "z2-z0", "v2"] {
+    // anti-windup rule are exercised; every step is a sample (h = dt). The
+    // derivative-heavy set is often saturated by its derivative kick while
+    // the error already pulls back, where clamping must integrate again.
+    for (kp, ki, kd, bias, measure) in [
+        (3e7, 1e7, 2e4, 1000.0, "z2"),
+        (3e7, 1e7, 2e4, 1000.0, "z2-z0"),
+        (3e7, 1e7, 2e4, 1000.0, "v2"),
+        (0.0, 1e7, 5e5, 1e4, "z2"),
+    ] {
         for anti_windup in ["clamping", "back-calculation", "none"] {
             let p = plant()
                 .with_opt("controller.law", "pid")
@@ -208,7 +219,7 @@ fn pid_command_is_the_difference_equation_stepped_by_hand() {
                 "z2-z0" => tr.z2.iter().zip(&tr.z0).map(|(a, b)| a - b).collect(),
                 _ => tr.v2.clone(),
             };
-            let want = pid_by_hand(&y, 1e-4, kp, ki, kd, bias, anti_windup);
+            let (want, unwinding) = pid_by_hand(&y, 1e-4, kp, ki, kd, bias, anti_windup);
             for (k, (&got, &w)) in tr.cmd.iter().zip(&want).enumerate() {
                 // Measured: at most 1.4e-14 of the range (rounding of the
                 // fused multiply-adds), 0 on most steps.
@@ -218,6 +229,16 @@ fn pid_command_is_the_difference_equation_stepped_by_hand() {
             let lo = tr.cmd.iter().filter(|&&c| c == BETA_MIN).count();
             let hi = tr.cmd.iter().filter(|&&c| c == BETA_MAX).count();
             let inside = tr.cmd.len() - lo - hi;
+            assert!(
+                lo > 0 && hi > 0 && inside > 100,
+                "{measure}/{anti_windup}: {lo} {hi} {inside}"
+            );
+            if kp == 0.0 {
+                assert!(
+                    unwinding[0] > 50 && unwinding[1] > 50,
+                    "{anti_windup}: {unwinding:?} un-winding samples"
+                );
+            }
         }
     }
 }
@@ -314,6 +335,10 @@ fn lifted_off_object_falls_freely() {
             );
         }
     }
+    assert!(
+        points > 1000 && steps > 1000,
+        "{points} lifted points, {steps} flight steps"
+    );
 }
 
 /// Every metric of README §Metrics recomputed from its definition on the
@@ -431,6 +456,7 @@ fn every_metric_is_its_definition_on_the_recorded_trace() {
     );
     let sat = metric(&r.metrics, "saturation_fraction");
     let loss = metric(&r.metrics, "contact_loss_fraction");
+    assert!(sat > 0.05 && sat < 0.95, "saturation fraction {sat}");
     assert!(loss > 0.05 && loss < 0.95, "contact loss fraction {loss}");
     check_metrics(&r, &tr, 0.3, true, "pid");
     // The lane kernel (run_batch) reports the same numbers, bit for bit.
@@ -679,5 +705,261 @@ fn bingham_force_is_its_formula_including_the_yield_term() {
         if law == "pid" {
             assert!(tr.cmd.iter().any(|&c| c == 0.0) && tr.cmd.iter().any(|&c| c == 2.0));
         }
+    }
+}
+
+#[test]
+fn transmissibility_without_base_motion_is_undefined() {
+    // z0 ≡ 0: the ratio z2_rms/z0_rms has no value (NaN, not ∞ or 0), while
+    // the free vibration from an offset still gives z2_rms > 0.
+    let p = plant()
+        .with_opt("controller.law", "passive")
+        .with("controller.command", 2000.0)
+        .with("disturbance.amplitude", 0.0)
+        .with("run.initial_state.z2", 1e-3)
+        .with("run.t_end", 0.1);
+    let (r, _) = run(&p, 0);
+    assert!(metric(&r.metrics, "z2_rms") > 1e-4);
+    assert_eq!(metric(&r.metrics, "z0_rms"), 0.0);
+    assert!(metric(&r.metrics, "transmissibility").is_nan());
+}
+
+#[test]
+fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
+    // The first sample of an on-off law reads the initial velocities: skyhook
+    // is on iff v2·(v2 − v1) > 0, groundhook iff −v1·(v2 − v1) > 0, hybrid
+    // takes α of the way for skyhook and 1 − α for groundhook. "Off" is the
+    // range's minimum 200 (no negative coefficient), "on" its maximum 2e4;
+    // on a bingham damper 0 and i_max = 2 A. The degenerate points (a
+    // velocity 0, or no relative velocity) are off.
+    let points = [
+        (0.0, 0.0),
+        (0.1, 0.1),
+        (-0.2, -0.2),
+        (0.1, 0.0),
+        (0.0, 0.1),
+        (0.0, -0.1),
+        (-0.1, 0.0),
+        (0.1, 0.3),
+        (0.3, 0.1),
+        (-0.1, 0.2),
+        (0.2, -0.1),
+        (-0.3, -0.1),
+        (-0.1, -0.3),
+    ];
+    let alpha = 0.3;
+    for (law, model) in [
+        ("skyhook", "viscous"),
+        ("groundhook", "viscous"),
+        ("hybrid", "viscous"),
+        ("hybrid", "bingham"),
+    ] {
+        let (off, on) = if model == "viscous" {
+            (BETA_MIN, BETA_MAX)
+        } else {
+            (0.0, 2.0)
+        };
+        for &(v1, v2) in &points {
+            let p = plant()
+                .with_opt("damper.model", model)
+                .with_opt("controller.law", law)
+                .with_opt("controller.variant", "on-off")
+                .with("controller.alpha", alpha)
+                .with("run.initial_state.v1", v1)
+                .with("run.initial_state.v2", v2)
+                .with("run.t_end", 0.001);
+            let (_, tr) = run(&p, 0);
+            let sky = v2 * (v2 - v1) > 0.0;
+            let ground = -v1 * (v2 - v1) > 0.0;
+            let share = match law {
+                "skyhook" => sky as u8 as f64,
+                "groundhook" => ground as u8 as f64,
+                _ => alpha * sky as u8 as f64 + (1.0 - alpha) * ground as u8 as f64,
+            };
+            let want = off + (on - off) * share;
+            // Measured: exact for the pure laws; the hybrid's blend rounds.
+            assert!(
+                (tr.cmd[0] - want).abs() <= 1e-12 * on,
+                "{law}/{model} at v1 = {v1}, v2 = {v2}: {} vs {want}",
+                tr.cmd[0]
+            );
+        }
+    }
+}
+
+#[test]
+fn continuous_semi_active_commands_are_their_documented_formulas() {
+    // First sample from the initial velocities. Desired coefficient
+    // c = α·c_sky·v2·ṡ / max(ṡ², ε²)·[sky on] + (1 − α)·(−c_ground·v1·ṡ) / max(ṡ², ε²)·[ground on],
+    // ṡ = v2 − v1, ε = 1e-6 m/s. Viscous: cmd = clamp(c); bingham (A):
+    // cmd = i_max·clamp(c / c_ref, 0, 1) with c_ref = α·c_sky + (1 − α)·c_ground.
+    let points = [
+        (0.1, 0.3),
+        (0.3, 0.1),
+        (-0.1, 0.2),
+        (0.2, -0.1),
+        (-0.01, -0.0095), // |ṡ| = 5e-4: the guard must not bite yet
+        (0.02, 0.0201),
+        (0.5, 0.5 + 1e-9), // |ṡ| < ε: guarded
+        (-0.3, -0.1),
+    ];
+    let (c_sky, c_ground, alpha, eps) = (3000.0, 1000.0, 0.3, 1e-6);
+    for law in ["skyhook", "groundhook", "hybrid"] {
+        let a = match law {
+            "skyhook" => 1.0,
+            "groundhook" => 0.0,
+            _ => alpha,
+        };
+        for model in ["viscous", "bingham"] {
+            for &(v1, v2) in &points {
+                let p = plant()
+                    .with_opt("damper.model", model)
+                    .with("damper.fy0", 20.0)
+                    .with("damper.fy_gain", 400.0)
+                    .with("damper.c0", 500.0)
+                    .with_opt("controller.law", law)
+                    .with("controller.c_sky", c_sky)
+                    .with("controller.c_ground", c_ground)
+                    .with("controller.alpha", alpha)
+                    .with("run.initial_state.v1", v1)
+                    .with("run.initial_state.v2", v2)
+                    .with("run.t_end", 0.001);
+                let (_, tr) = run(&p, 0);
+                let ds = v2 - v1;
+                let guard = (ds * ds).max(eps * eps);
+                let sky = if v2 * ds > 0.0 {
+                    c_sky * v2 * ds / guard
+                } else {
+                    0.0
+                };
+                let ground = if -v1 * ds > 0.0 {
+                    -c_ground * v1 * ds / guard
+                } else {
+                    0.0
+                };
+                let c = a * sky + (1.0 - a) * ground;
+                let want = if model == "viscous" {
+                    c.clamp(BETA_MIN, BETA_MAX)
+                } else {
+                    2.0 * (c / (a * c_sky + (1.0 - a) * c_ground)).clamp(0.0, 1.0)
+                };
+                // Measured: at most a few ulps (the same formula, other order).
+                assert!(
+                    (tr.cmd[0] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    "{law}/{model} at v1 = {v1}, v2 = {v2}: {} vs {want}",
+                    tr.cmd[0]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn sampled_and_delayed_pid_reads_the_right_measurement() {
+    // A proportional PID (cmd = clamp(bias − kp·z2_seen)) sampled at
+    // rate_hz and held, reading the measurement `delay` seconds old (the
+    // initial one before t = delay). Sample steps: the first step at or
+    // after each sample time j/rate, i.e. ceil(j·T/dt), in exact integers.
+    let (kp, bias, dt) = (3e6, 1000.0, 1e-4);
+    // (rate_hz or 0 for every step, T/dt as a fraction num/den, delay in steps)
+    for (rate, num, den, delay) in [
+        (0.0, 1, 1, 0),
+        (0.0, 1, 1, 3),
+        (1000.0, 10, 1, 0),
+        (1000.0, 10, 1, 4),
+        (3000.0, 10, 3, 0),
+        (3000.0, 10, 3, 7),
+    ] {
+        let mut p = plant()
+            .with_opt("controller.law", "pid")
+            .with("controller.kp", kp)
+            .with("controller.bias", bias)
+            .with("controller.delay", delay as f64 * dt)
+            .with("disturbance.freq_hz", 3.0)
+            .with("run.t_end", 0.2);
+        if rate > 0.0 {
+            p = p.with("controller.rate_hz", rate);
+        }
+        let (_, tr) = run(&p, 0);
+        let n = tr.t.len();
+        let mut is_sample = vec![false; n];
+        for j in 0.. {
+            let k = (j * num + den - 1) / den; // ceil(j·num/den)
+            if k >= n {
+                break;
+            }
+            is_sample[k] = true;
+        }
+        let mut held = f64::NAN;
+        for k in 0..n {
+            if is_sample[k] {
+                let seen = tr.z2[k.saturating_sub(delay)];
+                held = (bias - kp * seen).clamp(BETA_MIN, BETA_MAX);
+            }
+            assert_eq!(
+                tr.cmd[k], held,
+                "rate {rate}, delay {delay} steps: step {k}"
+            );
+        }
+        assert!(tr
+            .cmd
+            .iter()
+            .any(|&c| c > BETA_MIN && c < BETA_MAX && c != bias));
+    }
+}
+
+#[test]
+fn bouc_wen_starts_at_rest_with_the_papers_force() {
+    // Spencer et al. (1997) at rest at t = 0 (y = x, z = 0, u = the command v):
+    // ẏ = c0·ẋ/(c0 + c1), F = c1·ẏ + k1·x (+ β2·ẋ), with c0 = c0a + c0b·v,
+    // c1 = c1a + c1b·v (preset values in SI, restated here).
+    let (c0a, c0b, c1a, c1b, k1) = (2100.0, 350.0, 28300.0, 295.0, 500.0);
+    // (z1, z2, ẋ = v2, command v, β2): the stroke is x = z2 − z1.
+    for (z1, z2, xd, v, beta2) in [
+        (0.0, 1e-3, 0.0, 1.0, 0.0),
+        (1e-3, -1e-3, 0.01, 2.0, 0.0),
+        (-2e-3, -1.5e-3, -0.02, 0.5, 300.0),
+    ] {
+        let x = z2 - z1;
+        let p = plant()
+            .with_opt("damper.model", "bouc-wen")
+            .with("damper.beta2", beta2)
+            .with_opt("controller.law", "passive")
+            .with("controller.command", v)
+            .with("run.initial_state.z1", z1)
+            .with("run.initial_state.z2", z2)
+            .with("run.initial_state.v2", xd)
+            .with("run.t_end", 0.001);
+        let (_, tr) = run(&p, 0);
+        let (c0, c1) = (c0a + c0b * v, c1a + c1b * v);
+        let want = c1 * c0 * xd / (c0 + c1) + k1 * x + beta2 * xd;
+        // Measured: a few ulps.
+        assert!(
+            (tr.damper_force[0] - want).abs() <= 1e-12 * want.abs(),
+            "x {x}, ẋ {xd}, v {v}: {} vs {want}",
+            tr.damper_force[0]
+        );
+    }
+}
+
+#[test]
+fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
+    // README / docs/dampers.md: a Bouc–Wen rate |ẋ − ẏ| beyond 1.25·v_ref
+    // stops the run as "diverged" instead of returning numbers. A 1 cm, 8 Hz
+    // base gives stroke rates of ~0.6 m/s: inside v_ref = 1, outside 0.2.
+    let base = plant()
+        .with_opt("damper.model", "bouc-wen")
+        .with_opt("controller.law", "passive")
+        .with("controller.command", 0.5)
+        .with("disturbance.amplitude", 1e-2)
+        .with("disturbance.freq_hz", 8.0)
+        .with("run.dt", 5e-4)
+        .with("run.t_end", 0.5);
+    let ok = simulate(&base, 0, 0).unwrap();
+    assert_eq!(ok.status, Status::Ok);
+    for v_ref in [0.2, 0.3] {
+        let r = simulate(&base.clone().with("damper.v_ref", v_ref), 0, 0).unwrap();
+        assert_eq!(r.status, Status::Diverged, "v_ref {v_ref}");
+        assert!(r.metrics.iter().all(|m| m.is_nan()));
     }
 }

@@ -10,6 +10,7 @@ from mrsweep import _core
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError
 from mrsweep.output import METRIC_NAMES
+from mrsweep.signals import interruptible
 
 if TYPE_CHECKING:  # pandas costs ~0.3 s to import; `mrsweep run` never needs it
     import pandas as pd
@@ -85,7 +86,10 @@ def simulate(
     if not 0 <= scenario < cfg.n_scenarios:
         raise ConfigError("scenario", f"must be in [0, {cfg.n_scenarios}), got {scenario}")
     sc = cfg.scenario(scenario)
-    metrics, trace = _core.simulate(sc.options, sc.params, int(sc.seed), every, sc.arrays or None)
+    # In a helper thread: a long scenario stays interruptible (Ctrl-C).
+    metrics, trace = interruptible(
+        _core.simulate, sc.options, sc.params, int(sc.seed), every, sc.arrays or None
+    )
     import pandas as pd
 
     frame = pd.DataFrame(trace if trace is not None else {c: [] for c in TRACE_UNITS})
