@@ -777,9 +777,9 @@ fn on_off_semi_active_laws_switch_by_their_documented_conditions() {
                 _ => alpha * sky as u8 as f64 + (1.0 - alpha) * ground as u8 as f64,
             };
             let want = off + (on - off) * share;
-            // Measured: exact for the pure laws; the hybrid's blend rounds.
+            // Measured: 0 (the same operations); the bound is one rounding.
             assert!(
-                (tr.cmd[0] - want).abs() <= 1e-12 * on,
+                (tr.cmd[0] - want).abs() <= 4e-16 * on,
                 "{law}/{model} at v1 = {v1}, v2 = {v2}: {} vs {want}",
                 tr.cmd[0]
             );
@@ -843,9 +843,9 @@ fn continuous_semi_active_commands_are_their_documented_formulas() {
                 } else {
                     2.0 * (c / (a * c_sky + (1.0 - a) * c_ground)).clamp(0.0, 1.0)
                 };
-                // Measured: at most a few ulps (the same formula, other order).
+                // Measured: 0 (the same operations); the bound is one rounding.
                 assert!(
-                    (tr.cmd[0] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    (tr.cmd[0] - want).abs() <= 4e-16 * want.abs().max(1.0),
                     "{law}/{model} at v1 = {v1}, v2 = {v2}: {} vs {want}",
                     tr.cmd[0]
                 );
@@ -933,9 +933,9 @@ fn bouc_wen_starts_at_rest_with_the_papers_force() {
         let (_, tr) = run(&p, 0);
         let (c0, c1) = (c0a + c0b * v, c1a + c1b * v);
         let want = c1 * c0 * xd / (c0 + c1) + k1 * x + beta2 * xd;
-        // Measured: a few ulps.
+        // Measured: at most 1.4e-16 relative.
         assert!(
-            (tr.damper_force[0] - want).abs() <= 1e-12 * want.abs(),
+            (tr.damper_force[0] - want).abs() <= 1.4e-15 * want.abs(),
             "x {x}, ẋ {xd}, v {v}: {} vs {want}",
             tr.damper_force[0]
         );
