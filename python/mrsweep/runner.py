@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -53,6 +54,7 @@ from mrsweep.output import (
     write_parquet_atomic,
 )
 from mrsweep.progress import progress_bar
+from mrsweep.signals import critical
 
 __all__ = ["BACKENDS", "ChunkError", "default_chunk_size", "read_results", "sweep"]
 
@@ -98,16 +100,33 @@ PARENT_POLL = 0.25
 _watching: list[int] = []  # the parent pid this worker process watches (set once)
 
 
+def _die_with_parent() -> None:
+    """Linux: the kernel SIGKILLs this process when its parent dies (prctl
+    PR_SET_PDEATHSIG), even if this process is stuck where no Python thread runs."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+
+
 def _watch_parent(parent: int) -> None:
     """In a worker process (loky, a local Dask worker): exit as soon as the sweep's
     process is gone, however it went (SIGKILL included: the kernel then re-parents
     this process), so no worker outlives the command. Ctrl-C in the terminal goes
     to the whole process group; the sweep handles it, so the worker ignores it."""
-    if os.getpid() == parent or _watching or os.getppid() != parent:
+    if os.getpid() == parent or _watching:
         return
+    if os.getppid() != parent:  # gone while this worker was still starting up
+        os._exit(1)
     _watching.append(parent)
     import signal
     import threading
+
+    _die_with_parent()
 
     with contextlib.suppress(ValueError):  # not this process's main thread (Dask)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -183,6 +202,9 @@ def default_chunk_size(cfg: Config, jobs: int) -> int:
 # ---------------------------------------------------------------- backends
 
 
+_DASK_LOGS = ("distributed", "tornado", "asyncio")
+
+
 @contextlib.contextmanager
 def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> Iterator[Any]:
     """A joblib.Parallel factory for the backend (setting up and closing Dask)."""
@@ -224,15 +246,32 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         # asyncio's own SIGINT handler there; replace it (see below).
         with contextlib.suppress(Exception):
             client.run(_ignore_terminal_signals)
+
+    def noisy() -> list[logging.Logger]:
+        """Dask's loggers and the event loop's (Dask sets some children's levels)."""
+        names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in _DASK_LOGS]
+        return [logging.getLogger(n) for n in {*names, *_DASK_LOGS}]
+
     try:
         with joblib.parallel_config(backend="dask"):
             yield make(-1, None)
+    except BaseException:
+        # Stopping mid-run: the tasks and connections dropped on the way down
+        # are expected, and their callbacks log from the event loop until the
+        # process exits; the caller reports the interruption or failure itself.
+        for lg in noisy():
+            lg.setLevel(logging.CRITICAL + 1)
+        raise
     finally:
         with contextlib.suppress(Exception):
             client.close()
         if cluster is not None:
             with contextlib.suppress(Exception):
                 cluster.close()
+        # A close cut short by the interruption leaves the client "closing", and
+        # its __del__ would try again on a closed loop (a traceback at exit).
+        with contextlib.suppress(Exception):
+            client.status = "closed"
 
 
 def _ignore_terminal_signals() -> None:
@@ -260,7 +299,10 @@ def _terminal_signals_blocked() -> Iterator[None]:
 
     names = ("SIGINT", "SIGHUP")
     sigs = {getattr(signal, n) for n in names if hasattr(signal, n)}
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+    if (
+        not hasattr(signal, "pthread_sigmask")
+        or threading.current_thread() is not threading.main_thread()
+    ):
         yield
         return
     old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
@@ -489,6 +531,9 @@ class _Session:
     chunks: int = 0
     t0: float = field(default_factory=time.perf_counter)
     last_write: float = 0.0
+    #: Seconds between manifest writes: MANIFEST_INTERVAL, or 20 times the last
+    #: write's duration when the manifest (its part hashes) has grown large.
+    interval: float = MANIFEST_INTERVAL
 
     def start(self, done: set[int]) -> None:
         self.chunks = len(done)
@@ -515,21 +560,25 @@ class _Session:
         )
         if final:
             m["timings"]["finished"] = now_iso()
+        t_write = time.perf_counter()
         self.manifest.write()
-        self.last_write = time.perf_counter()
+        now = time.perf_counter()
+        self.interval = max(MANIFEST_INTERVAL, 20.0 * (now - t_write))
+        self.last_write = now
 
     def write_part(self, index: int, chunk: Any, out: dict[str, Any]) -> int:
         """Writes one finished chunk (atomically); returns its scenario count."""
         table = self.builder.table(chunk, out)
         path = part_path(self.root, index, len(self.plan))
-        self.manifest.data["parts"][path.name] = write_parquet_atomic(table, path)
-        n = len(chunk)
-        self.steps += int(out["steps"])
-        self.done += n
-        self.computed += n
-        self.chunks += 1
-        if time.perf_counter() - self.last_write >= MANIFEST_INTERVAL:
-            self.record()
+        with critical():  # the part on disk and its count in the manifest go together
+            self.manifest.data["parts"][path.name] = write_parquet_atomic(table, path)
+            n = len(chunk)
+            self.steps += int(out["steps"])
+            self.done += n
+            self.computed += n
+            self.chunks += 1
+            if time.perf_counter() - self.last_write >= self.interval:
+                self.record()
         return n
 
     def finish(self, status: str, error: str | None = None) -> None:
