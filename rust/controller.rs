@@ -112,13 +112,6 @@ pub struct Pid {
 pub const V_EPS: f64 = 1e-6;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SemiActiveKind {
-    Skyhook,
-    Groundhook,
-    Hybrid,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
     Continuous,
     OnOff,
@@ -165,7 +158,6 @@ pub fn groundhook_coefficient<R: Real>(v1: R, v2: R, c_ground: R) -> R {
 /// groundhook α = 0 (see the module documentation for the rules).
 #[derive(Debug, Clone)]
 pub struct SemiActive {
-    pub kind: SemiActiveKind,
     pub variant: Variant,
     pub c_sky: f64,
     pub c_ground: f64,
@@ -228,15 +220,10 @@ pub struct Controller {
 
 impl Controller {
     pub fn from_params(p: &Params, damper: &Damper, dt: f64, seed: u64) -> Result<Self> {
-        let law_name = p.choice(
-            "controller.law",
-            "passive",
-            &["passive", "pid", "skyhook", "groundhook", "hybrid"],
-        )?;
-        let period = match p.nums.get("controller.rate_hz") {
+        let law_name = p.pick("controller.law")?;
+        let period = match p.get_opt("controller.rate_hz")? {
             None => dt,
-            Some(_) => {
-                let rate = p.positive("controller.rate_hz")?;
+            Some(rate) => {
                 let period = 1.0 / rate;
                 if period < dt * (1.0 - 1e-9) {
                     return Err(Error::config(
@@ -255,14 +242,14 @@ impl Controller {
                     0.0
                 };
                 Law::Passive {
-                    command: damper.clamp(p.finite_or("controller.command", default)?),
+                    command: damper.clamp(p.get_or("controller.command", default)?),
                 }
             }
             "skyhook" | "groundhook" | "hybrid" => {
                 Law::SemiActive(semi_active_from_params(p, damper, law_name)?)
             }
             _ => {
-                let n = p.positive_or("controller.n", 100.0)?;
+                let n = p.get("controller.n")?;
                 if period * n >= 2.0 {
                     return Err(Error::config(
                         "controller.n",
@@ -274,26 +261,18 @@ impl Controller {
                     ));
                 }
                 Law::Pid(Pid {
-                    kp: p.finite_or("controller.kp", 0.0)?,
-                    ki: p.finite_or("controller.ki", 0.0)?,
-                    kd: p.finite_or("controller.kd", 0.0)?,
+                    kp: p.get("controller.kp")?,
+                    ki: p.get("controller.ki")?,
+                    kd: p.get("controller.kd")?,
                     n,
-                    bias: p.finite_or("controller.bias", 0.0)?,
-                    anti_windup: match p.choice(
-                        "controller.anti_windup",
-                        "clamping",
-                        &["clamping", "back-calculation", "none"],
-                    )? {
+                    bias: p.get("controller.bias")?,
+                    anti_windup: match p.pick("controller.anti_windup")? {
                         "clamping" => AntiWindup::Clamping,
                         "back-calculation" => AntiWindup::BackCalculation,
                         _ => AntiWindup::None,
                     },
-                    kb: p.non_negative_or("controller.kb", 1.0)?,
-                    measure: match p.choice(
-                        "controller.measure",
-                        "z2",
-                        &["z2", "z2-z0", "v2", "a2"],
-                    )? {
+                    kb: p.get("controller.kb")?,
+                    measure: match p.pick("controller.measure")? {
                         "z2" => Measure::Z2,
                         "z2-z0" => Measure::Z2MinusZ0,
                         "v2" => Measure::V2,
@@ -318,7 +297,7 @@ impl Controller {
                 ));
             }
         }
-        let delay = p.non_negative_or("controller.delay", 0.0)?;
+        let delay = p.get("controller.delay")?;
         let delay_steps = (delay / dt).round();
         // The delay line holds one measurement per step (56 B each).
         if delay_steps > 1e6 {
@@ -327,7 +306,7 @@ impl Controller {
                 format!("must be at most 1e6 integration steps (run.dt = {dt} s), got {delay} s"),
             ));
         }
-        let noise_rms = p.non_negative_or("controller.sensor_noise_rms", 0.0)?;
+        let noise_rms = p.get("controller.sensor_noise_rms")?;
         Ok(Controller {
             law,
             damper: damper.clone(),
@@ -399,32 +378,15 @@ impl Controller {
 }
 
 fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<SemiActive> {
-    let kind = match law {
-        "skyhook" => SemiActiveKind::Skyhook,
-        "groundhook" => SemiActiveKind::Groundhook,
-        _ => SemiActiveKind::Hybrid,
-    };
-    let variant = match p.choice(
-        "controller.variant",
-        "continuous",
-        &["continuous", "on-off"],
-    )? {
+    let variant = match p.pick("controller.variant")? {
         "continuous" => Variant::Continuous,
         _ => Variant::OnOff,
     };
-    let alpha = match kind {
-        SemiActiveKind::Skyhook => 1.0,
-        SemiActiveKind::Groundhook => 0.0,
-        SemiActiveKind::Hybrid => {
-            let a = p.finite_or("controller.alpha", 0.5)?;
-            if !(0.0..=1.0).contains(&a) {
-                return Err(Error::config(
-                    "controller.alpha",
-                    format!("must be in [0, 1], got {a}"),
-                ));
-            }
-            a
-        }
+    // Skyhook is the hybrid at α = 1, groundhook at α = 0.
+    let alpha = match law {
+        "skyhook" => 1.0,
+        "groundhook" => 0.0,
+        _ => p.get("controller.alpha")?,
     };
     let viscous = matches!(damper.model, DamperModel::Viscous);
     // A gain is needed by the continuous variant, by the native-unit mapping
@@ -433,8 +395,8 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
     let default_gain = (viscous && damper.cmd_max.is_finite()).then_some(damper.cmd_max);
     let needed = variant == Variant::Continuous || !damper.cmd_max.is_finite();
     let gain = |key: &str, used: bool| -> Result<f64> {
-        if p.nums.contains_key(key) {
-            return p.non_negative_or(key, 0.0);
+        if let Some(g) = p.get_opt(key)? {
+            return Ok(g);
         }
         match default_gain {
             Some(d) => Ok(d),
@@ -448,7 +410,6 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
     let c_sky = gain("controller.c_sky", alpha > 0.0)?;
     let c_ground = gain("controller.c_ground", alpha < 1.0)?;
     Ok(SemiActive {
-        kind,
         variant,
         c_sky,
         c_ground,
@@ -814,7 +775,6 @@ mod tests {
     #[test]
     fn hybrid_blends_the_two_demands() {
         let law = SemiActive {
-            kind: SemiActiveKind::Hybrid,
             variant: Variant::Continuous,
             c_sky: 1000.0,
             c_ground: 3000.0,

@@ -17,8 +17,12 @@ pub mod params;
 pub mod real;
 pub mod rng;
 pub mod scenario;
+pub mod schema;
 pub mod select;
 pub mod simd;
+pub mod stability;
+pub mod state;
+pub mod substeps;
 
 #[cfg(feature = "python")]
 mod python;

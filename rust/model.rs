@@ -2,24 +2,12 @@
 //! foundation, the protected object m2 on element 2 (C2 + MR damper) over m1.
 //! Coordinates point up from static equilibrium; s1 = z1 − z0, s2 = z2 − z1.
 
-use nalgebra::SVector;
-
 use crate::damper::{Damper, DamperConsts};
 use crate::error::{Error, Result};
 use crate::integrator::OdeSystem;
 use crate::params::Params;
 use crate::real::Real;
-
-/// State layout: positions and velocities, the damper's lagged command, and
-/// up to three internal damper states (Bouc–Wen's y, z and filtered voltage).
-pub const STATE_LEN: usize = 8;
-pub type State = SVector<f64, STATE_LEN>;
-pub const Z1: usize = 0;
-pub const V1: usize = 1;
-pub const Z2: usize = 2;
-pub const V2: usize = 3;
-pub const LAG: usize = 4;
-pub const DAMPER0: usize = 5;
+pub use crate::state::{State, DAMPER0, LAG, STATE_LEN, V1, V2, Z1, Z2};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Contact {
@@ -37,7 +25,7 @@ pub enum Equations {
     AsPrinted,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Plant {
     pub m1: f64,
     pub m2: f64,
@@ -56,17 +44,17 @@ pub struct Plant {
 
 impl Plant {
     pub fn from_params(p: &Params) -> Result<Self> {
-        let m1 = p.positive("plant.m1")?;
-        let m2 = p.positive("plant.m2")?;
-        let c1 = p.positive("plant.c1")?;
-        let c2 = p.positive("plant.c2")?;
-        let beta1 = p.non_negative_or("plant.beta1", 0.0)?;
-        let gravity = p.non_negative_or("plant.gravity", 9.81)?;
-        let contact = match p.choice("plant.contact", "unilateral", &["unilateral", "bilateral"])? {
+        let m1 = p.get("plant.m1")?;
+        let m2 = p.get("plant.m2")?;
+        let c1 = p.get("plant.c1")?;
+        let c2 = p.get("plant.c2")?;
+        let beta1 = p.get("plant.beta1")?;
+        let gravity = p.get("plant.gravity")?;
+        let contact = match p.pick("plant.contact")? {
             "unilateral" => Contact::Unilateral,
             _ => Contact::Bilateral,
         };
-        let equations = match p.choice("plant.equations", "newton", &["newton", "as-printed"])? {
+        let equations = match p.pick("plant.equations")? {
             "newton" => Equations::Newton,
             _ => Equations::AsPrinted,
         };
@@ -109,8 +97,10 @@ impl Plant {
         let b = -(self.m1 * self.c2 + self.m2 * (self.c1 + self.c2));
         let c = self.c1 * self.c2;
         let disc = (b * b - 4.0 * a * c).max(0.0).sqrt();
-        let lo = (-b - disc) / (2.0 * a);
         let hi = (-b + disc) / (2.0 * a);
+        // Vieta (lo·hi = c/a) rather than (−b − disc)/2a, which cancels
+        // catastrophically for widely separated modes.
+        let lo = c / (a * hi);
         (lo.sqrt(), hi.sqrt())
     }
 
@@ -121,8 +111,10 @@ impl Plant {
             return Err(Error::config(
                 "run.dt",
                 format!(
-                    "dt = {dt} exceeds RK4's stability limit {:.3e} s for the plant's highest \
-                     natural frequency {w:.4e} rad/s (rule: dt·ω_max ≤ {RK4_STABILITY_LIMIT})",
+                    "dt = {dt} s is beyond RK4's stability limit for the plant's highest \
+                     natural frequency omega_max = {w:.6e} rad/s ({:.6e} Hz): the rule is \
+                     dt * omega_max <= {RK4_STABILITY_LIMIT}, i.e. dt <= {:.6e} s",
+                    w / std::f64::consts::TAU,
                     RK4_STABILITY_LIMIT / w
                 ),
             ));

@@ -78,6 +78,18 @@ def run_cli(*args: object, timeout: float = 120, **kw) -> subprocess.CompletedPr
     )
 
 
+def in_process(*args: object) -> subprocess.CompletedProcess:
+    """``mrsweep ARGS`` through ``cli.main`` in this process (no interpreter start-up);
+    the same exit code and output as the command."""
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main([str(a) for a in args])
+    return subprocess.CompletedProcess(list(map(str, args)), rc, out.getvalue(), err.getvalue())
+
+
 def error_lines(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ln.strip()]
 
@@ -194,19 +206,19 @@ def test_a_foreign_part_is_refused_by_readers_and_recomputed_on_resume(tmp_path,
         match=f"{victim.name} does not belong to this run: it belongs to another config",
     ):
         read_results(out)
-    rep = run_cli("report", out, "--no-frf", "-o", tmp_path / "rep")
+    rep = in_process("report", out, "--no-frf", "-o", tmp_path / "rep")
     assert rep.returncode == 2 and "another config" in rep.stderr
     assert len(error_lines(rep.stderr)) == 1 and not (tmp_path / "rep").exists()
-    ver = run_cli("verify", out)
+    ver = in_process("verify", out)
     assert ver.returncode == 1 and f"{victim.name}: it belongs to another config" in ver.stderr
 
-    res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+    res = in_process("run", cfg, "-o", out, "--resume", "--no-progress")
     assert res.returncode == 0, res.stderr
     assert (
         f"mrsweep: warning: recomputing {victim.name}: it belongs to another config" in res.stderr
     )
     same_table(out, ref)
-    assert run_cli("verify", out).returncode == 0
+    assert in_process("verify", out).returncode == 0
 
 
 def test_a_partial_run_is_refused_unless_asked_for(tmp_path, reference):
@@ -237,13 +249,14 @@ def test_a_partial_run_is_refused_unless_asked_for(tmp_path, reference):
     pd.testing.assert_frame_equal(
         part, ref[ref.scenario_id.isin(part.scenario_id)].reset_index(drop=True), check_exact=True
     )
-    refused = run_cli("report", out, "--no-frf", "-o", tmp_path / "r1")
+    refused = in_process("report", out, "--no-frf", "-o", tmp_path / "r1")
     assert refused.returncode == 2 and "--resume" in refused.stderr
     assert not (tmp_path / "r1").exists()
-    ok = run_cli("report", out, "--no-frf", "--allow-partial", "-o", tmp_path / "r2")
+    ok = in_process("report", out, "--no-frf", "--allow-partial", "-o", tmp_path / "r2")
     assert ok.returncode == 0, ok.stderr
     first = (tmp_path / "r2" / "summary.md").read_text().splitlines()[0]
     assert first.startswith(f"**partial: {4 * n_done} of 1200 scenarios")
+    assert ok.stdout.startswith(f"partial: {4 * n_done} of 1200 scenarios")
 
 
 # ---------------------------------------------------------------- integrity
@@ -261,7 +274,7 @@ def test_a_corrupted_part_is_found_and_recomputed(tmp_path, reference):
     data[mid : mid + 64] = bytes(b ^ 0x5A for b in data[mid : mid + 64])
     victim.write_bytes(bytes(data))
 
-    ver = run_cli("verify", out)
+    ver = in_process("verify", out)
     assert ver.returncode == 1
     # The middle of a small part is its footer's statistics or a data page:
     # unreadable, a bad page CRC or (else) a content hash that differs.
@@ -270,11 +283,11 @@ def test_a_corrupted_part_is_found_and_recomputed(tmp_path, reference):
     with pytest.raises(OutputError, match="damaged|does not belong"):
         read_results(out)
 
-    res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+    res = in_process("run", cfg, "-o", out, "--resume", "--no-progress")
     assert res.returncode == 0, res.stderr
     assert re.search(f"warning: recomputing {victim.name}: {why}", res.stderr), res.stderr
     same_table(out, ref)
-    ok = run_cli("verify", out)
+    ok = in_process("verify", out)
     assert ok.returncode == 0 and "ok — 1200 scenarios in 300 parts" in ok.stdout
 
 
@@ -320,7 +333,7 @@ def test_sigterm_with_loky_keeps_chunks_and_stops_the_workers(tmp_path, referenc
     assert wait_dead(workers) == []
     m = manifest(out)
     assert m["status"] == "interrupted" and m["chunks"]["done"] == len(parts(out)) < 300
-    res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress", "-j", "2")
+    res = in_process("run", cfg, "-o", out, "--resume", "--no-progress", "-j", "2")
     assert res.returncode == 0, res.stderr
     same_table(out, ref)
 
@@ -340,7 +353,7 @@ def test_sighup_is_an_interruption_too(tmp_path, reference):
     assert "interrupted by SIGHUP; " in proc.stderr.read()
     proc.stderr.close()
     assert manifest(out)["status"] == "interrupted"
-    assert run_cli("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
+    assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
 
 
@@ -359,7 +372,7 @@ def test_sigkill_of_the_parent_takes_the_loky_workers_down(tmp_path, reference):
     proc.wait(timeout=30)
     assert wait_dead(workers) == []  # each worker watches its parent
     assert manifest(out)["status"] == "running"  # SIGKILL leaves no chance to say otherwise
-    assert run_cli("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
+    assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
 
 
@@ -387,7 +400,7 @@ def test_double_ctrl_c_under_dask_is_quiet(tmp_path, reference):
     assert "mrsweep: interrupted; " in err
     assert wait_dead(workers) == []
     assert manifest(out)["status"] == "interrupted"
-    assert run_cli("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
+    assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
 
 
@@ -408,7 +421,7 @@ def test_output_paths_are_checked_before_simulating(tmp_path, reference):
     ]
     for args in cases:
         t0 = time.monotonic()
-        p = run_cli(*args)
+        p = in_process(*args)
         assert p.returncode == 2, (args, p.stderr)
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and lines[0].startswith("mrsweep: error: "), (args, p.stderr)
@@ -447,7 +460,7 @@ def test_a_read_only_directory_gives_one_line_in_every_writing_command(
         ("frf", cfg, "-o", read_only_dir / "frf"),
     ]
     for args in cases:
-        p = run_cli(*args)
+        p = in_process(*args)
         assert p.returncode == 2, (args, p.stderr)
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and "is not writable" in lines[0], (args, p.stderr)
@@ -514,7 +527,7 @@ def test_a_real_full_tmpfs(tmp_path, reference):
         filler.unlink()
         m = manifest(out)
         assert m["status"] == "failed" and "No space left on device" in m["error"]
-        res = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+        res = in_process("run", cfg, "-o", out, "--resume", "--no-progress")
         assert res.returncode == 0, res.stderr
         same_table(out, ref)
     finally:
@@ -602,6 +615,26 @@ def test_a_huge_grid_is_refused_in_flat_memory(tmp_path, n, n2, reps, named):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_table_larger_than_the_free_disk_is_refused_up_front(tmp_path, reference):
+    cfg, _ = reference
+    d = tmp_path / "tiny"
+    d.mkdir()
+    if not mount_tmpfs(d, "size=256k"):
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        p = in_process("run", cfg, "-o", d / "out", "--no-progress")
+        assert p.returncode == 2
+        (line,) = error_lines(p.stderr)
+        assert line.startswith("mrsweep: error: run.output: the sweep's table would take up to")
+        assert (
+            "controller.kp (4 values) x controller.kd (3 values) x run.replications (100)" in line
+        )
+        assert "free on" in line
+        assert os.listdir(d) == []
+    finally:
+        subprocess.run(["umount", str(d)], check=False)
+
+
 def test_the_chunk_plan_is_computed_not_stored():
     spans = [(0, 10), (10, 0), (10, 7), (17, 1)]
 
@@ -666,3 +699,215 @@ def test_a_fifo_recorded_path_is_refused(tmp_path, reference):
     c.write_text(text + f'[disturbance]\nkind = "recorded"\npath = "{fifo}"\n')
     p = run_cli("validate", c, timeout=30)
     assert p.returncode == 2 and "is not a regular file" in p.stderr
+
+
+# ---------------------------------------------------------------- newcomer items
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_readme_synopsis_is_the_parser_s():
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("## Command line\n\n```\n", 1)[1].split("```", 1)[0]
+    assert block.rstrip("\n") == cli.synopsis()
+    for option in ("--case", "--seed", "--replications", "--keys", "--no-frf", "--every"):
+        assert option in block
+
+
+def test_every_argument_has_help_and_states_its_default():
+    for name in cli.COMMAND_ORDER:
+        sub = cli._subparser(cli.build_parser(name), name)
+        text = sub.format_help()
+        for action in sub._actions:
+            if action.dest in ("help", "version"):
+                continue
+            assert action.help, (name, action.dest)
+            if action.option_strings and action.default is not False and action.nargs != 0:
+                # stated by argparse's defaults formatter or in the help's own words
+                assert "default" in sub._get_formatter()._expand_help(action), (name, action.dest)
+        assert "(default: 200)" in text if name == "tune" else True
+
+
+def test_frf_states_its_amplitude_and_flags_contact_loss(tmp_path):
+    p = run_cli(
+        "frf",
+        ROOT / "examples" / "quick.toml",
+        "--points",
+        "3",
+        "--f-min",
+        "1",
+        "--f-max",
+        "30",
+        "-o",
+        tmp_path / "frf",
+        "--no-progress",
+    )
+    assert p.returncode == 0, p.stderr
+    assert "harmonic base motion of amplitude 10 mm" in p.stdout
+    assert "contact lost from" in p.stdout and "lifts off" in p.stdout
+    frame = pd.read_parquet(tmp_path / "frf" / "frf.parquet")
+    assert set(frame["amplitude"]) == {0.01}
+    assert (frame["contact_loss_fraction"] > 0).any()
+
+
+def _labelled(ax) -> list[str]:
+    """The axis labels an axes with data shows (a shared x shows on the last only)."""
+    out = []
+    for label in (ax.get_xlabel(), ax.get_ylabel()):
+        if label:
+            out.append(label)
+    return out
+
+
+def test_every_figure_has_units_on_its_axes(tmp_path, reference, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from mrsweep import frf, report
+
+    seen: list[tuple[str, list[str]]] = []
+    real = Figure.savefig
+
+    def check(fig, path, *a, **kw):
+        labels = []
+        for ax in fig.axes:
+            labels += _labelled(ax)
+        if fig._supylabel is not None:
+            labels.append(fig._supylabel.get_text())
+        seen.append((Path(path).name, labels))
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", check)
+    cfg, _ = reference
+    out = sweep(cfg, output=tmp_path / "out", jobs=2, progress=False)
+    report.make_report(out, tmp_path / "rep", frf=False)
+    cli.plot_trace(simulate(cfg, 0, every=10).trace, tmp_path / "t.png", command_unit="N*s/m")
+    frame = frf.frequency_response(cfg, 2.0, 20.0, 3, progress=False)
+    frf.plot(frame, tmp_path / "frf.png")
+    names = {n for n, _ in seen}
+    assert {"t.png", "frf.png"} <= names and any(n.startswith("heatmap") for n in names)
+    assert any(n.startswith("distribution") for n in names)
+    for name, labels in seen:
+        assert labels, name
+        for label in labels:
+            assert re.search(r"\([^()]*\)|, mm$", label), (name, label)
+
+
+# ---------------------------------------------------------------- tune
+
+TUNE = CONFIG.replace(
+    "kp = { geomspace = [1e4, 1e6, 4] }\nkd = { geomspace = [1e2, 1e4, 3] }",
+    "kp = 1e5\nki = 0.0\nkd = 1e3",
+)
+
+
+def write_tune_config(path: Path, reps: int = 1, t_end: float = 0.1) -> Path:
+    path.write_text(TUNE.format(m2=500.0, reps=reps, t_end=t_end))
+    return path
+
+
+def tune_cli(capsys, *args: object) -> tuple[int, str]:
+    """``mrsweep tune`` in this process (the subprocess start would dominate)."""
+    rc = cli.main(["tune", *map(str, args), "--no-progress", "-j", "1"])
+    return rc, capsys.readouterr().err
+
+
+def test_tune_honours_the_budget_exactly(tmp_path, capsys):
+    cfg = write_tune_config(tmp_path / "t.toml")
+    out = tmp_path / "g.toml"
+    rc, err = tune_cli(capsys, cfg, "--budget", "11", "-o", out)
+    assert rc == 0, err
+    assert "# evaluations: 11" in out.read_text()  # 8 coarse (2 per key) + 3 Nelder-Mead
+    rc, err = tune_cli(capsys, cfg, "--budget", "3", "-o", tmp_path / "h.toml")
+    assert rc == 2 and not (tmp_path / "h.toml").exists()
+    assert error_lines(err) == [
+        (
+            "mrsweep: error: --budget: must be at least 8 to tune 3 keys (a coarse grid of 2 "
+            "values per key), got 3"
+        )
+    ]
+
+
+def test_tune_refuses_to_overwrite_without_the_flag(tmp_path, capsys, monkeypatch):
+    cfg = write_tune_config(tmp_path / "t.toml")
+    out = tmp_path / "g.toml"
+    out.write_text("# mine\n")
+    rc, err = tune_cli(capsys, cfg, "--budget", "8", "-o", out)
+    assert rc == 2 and "already exists; use --overwrite" in err
+    assert out.read_text() == "# mine\n"
+    monkeypatch.chdir(tmp_path)
+    default = tmp_path / "faults-tuned.toml"  # <run.name>-tuned.toml in the current directory
+    default.write_text("# mine\n")
+    rc, err = tune_cli(capsys, cfg, "--budget", "8")
+    assert rc == 2 and "faults-tuned.toml' already exists" in err
+    rc, err = tune_cli(capsys, cfg, "--budget", "8", "--overwrite")
+    assert rc == 0, err
+    assert "# evaluations: 8" in default.read_text()
+
+
+def test_tune_keeps_its_best_point_on_ctrl_c(tmp_path):
+    cfg = write_tune_config(tmp_path / "t.toml", reps=8, t_end=0.3)
+    out = tmp_path / "g.toml"
+    proc = subprocess.Popen(
+        mrsweep_cmd("tune", cfg, "--budget", "400", "-o", out, "-j", "1"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    for line in proc.stderr:  # progress lines; Nelder-Mead has started after "coarse best"
+        if "coarse best" in line:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _stdout, rest = proc.communicate(timeout=60)
+    assert proc.returncode == 130, rest
+    assert "mrsweep: interrupted; the best of" in rest and "Traceback" not in rest
+    text = out.read_text()
+    assert "(interrupted: the best so far)" in text and "[controller]" in text
+    import tomllib
+
+    gains = tomllib.loads(text)["controller"]
+    assert set(gains) == {"kp", "ki", "kd"}
+    evaluations = int(re.search(r"# evaluations: (\d+)", text)[1])
+    assert 27 <= evaluations < 400  # the coarse grid (3 per key) done, stopped in Nelder-Mead
+
+
+def test_ctrl_c_stops_a_long_simulate_at_once(tmp_path, reference):
+    """10^9 steps in one call into the core: SIGINT is handled while it runs."""
+    cfg, _ = reference
+    long = tmp_path / "long.toml"
+    long.write_text(cfg.read_text().replace("t_end = 0.5", "t_end = 1e5"))
+    proc = subprocess.Popen(
+        mrsweep_cmd("simulate", long, "--every", "0"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(6.0)  # past the start-up (slow on a loaded machine), inside the core
+    assert proc.poll() is None
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and error_lines(err) == ["mrsweep: interrupted"]
+    assert time.monotonic() - t0 < 5
+
+
+def test_the_readme_python_snippet_runs_right_after_the_quick_start(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    snippet = readme.split("## Python\n\n```python\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    quick = run_cli("run", "examples/quick.toml", "--no-progress", cwd=tmp_path)
+    assert quick.returncode == 0, quick.stderr  # results/quick now exists
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    p = subprocess.run(
+        [sys.executable, "-c", snippet],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        env=env,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "controller.kp" in p.stdout

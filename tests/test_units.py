@@ -84,7 +84,7 @@ DAMPER = {
         "fy_gain": (400.0, {"N": 1, "A": -1}),
         "i_max": (2.0, {"A": 1}),
         "v_eps": (1e-2, MPS),
-        "v_ref": (1.0, MPS),
+        # No v_ref: the core reads it for bouc-wen only (rust/schema.rs).
     },
     # Spencer et al. (1997): F = c1·ẏ + k1·x, ẏ from α·z + c0·ẋ + k0·(x − y)
     # over c0 + c1 (z in m), ż = −γ|ẋ−ẏ|z|z|^(n−1) − β(ẋ−ẏ)|z|^n + A(ẋ−ẏ),

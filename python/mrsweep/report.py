@@ -69,10 +69,17 @@ import pandas as pd
 
 from mrsweep import stats
 from mrsweep.errors import ConfigError, MrsweepWarning
-from mrsweep.frf import analytic_transmissibility
-from mrsweep.output import check_dir_target
+from mrsweep.frf import analytic_transmissibility, frequency_response
+from mrsweep.output import (
+    DEFAULT_OBJECTIVE,
+    METRIC_UNITS,
+    check_dir_target,
+    command_unit,
+    key_unit,
+    metric_units,
+)
 
-OBJECTIVE = "z2_abs_integral"
+OBJECTIVE = DEFAULT_OBJECTIVE
 STUDY_RATIOS = {"27.7x (2.94 / 0.1062)": 2.94 / 0.1062, "18x (the study's conclusion)": 18.0}
 QUANTILES = (0.05, 0.5, 0.95)
 #: Relative standard error the "replications needed" figure aims at.
@@ -451,8 +458,10 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
     ]
     if summary["name"] == STUDY_NAME:
         lines += [
-            ("The study: total displacement 2.94 -> 0.1062, i.e. "
-            f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."),
+            (
+                "The study: total displacement 2.94 -> 0.1062, i.e. "
+                f"{2.94 / 0.1062:.1f}x (its conclusion says 18x)."
+            ),
             "",
         ]
     for g, meta in summary["groups"].items():
@@ -508,16 +517,22 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
-def _interval(q: dict[str, Any]) -> str:
-    lo = "–" if q.get("lo") is None else _fmt(q["lo"])
-    hi = "–" if q.get("hi") is None else _fmt(q["hi"])
-    return f"{_fmt(q['value'])} [{lo}, {hi}]"
+def _interval(q: dict[str, Any], scale: float = 1.0) -> str:
+    lo = "–" if q.get("lo") is None else _fmt(q["lo"] * scale)
+    hi = "–" if q.get("hi") is None else _fmt(q["hi"] * scale)
+    return f"{_fmt(q['value'] * scale)} [{lo}, {hi}]"
+
+
+#: Metrics summary.md shows in mm (as its main table does): their unit there.
+MM_UNITS = {"z2_abs_integral": "mm·s", "z2_peak": "mm", "z2_rms": "mm"}
 
 
 def _confidence_table(
     rows: list[dict[str, Any]], obj: str, precision: float, ref: Any
 ) -> list[str]:
     """How sure: mean ± SE, quantile intervals, replications for the precision, ratio CI."""
+    scale = MM if obj in MM_UNITS else 1.0
+    unit = f" ({MM_UNITS[obj]})" if obj in MM_UNITS else ""
     out = [
         (
             f"How sure (`{obj}`, 95 % intervals): mean ± Monte Carlo standard error; "
@@ -526,7 +541,10 @@ def _confidence_table(
             + (f"; paired bootstrap interval on the ratio of means `{ref}` / case." if ref else ".")
         ),
         "",
-        f"| case | mean ± SE | 5 % | 95 % | replications for {precision * 100:g} % | ratio of means |",
+        (
+            f"| case | mean ± SE{unit} | 5 %{unit} | 95 %{unit} | replications for "
+            f"{precision * 100:g} % | ratio of means |"
+        ),
         "|---|---|---|---|---:|---|",
     ]
     for c in rows:
@@ -540,8 +558,9 @@ def _confidence_table(
         if r and math.isfinite(r["ratio_of_means"]["value"]):
             ratio = _interval(r["ratio_of_means"])
         out.append(
-            f"| `{c['name']}` | {_fmt(q['mean'])} ± {_fmt(q['se'])}{rel} | {_interval(q['p05'])} | "
-            f"{_interval(q['p95'])} | {'–' if need is None else need} | {ratio} |"
+            f"| `{c['name']}` | {_fmt(q['mean'] * scale)} ± {_fmt(q['se'] * scale)}{rel} | "
+            f"{_interval(q['p05'], scale)} | {_interval(q['p95'], scale)} | "
+            f"{'–' if need is None else need} | {ratio} |"
         )
     return out + [""]
 
@@ -606,7 +625,7 @@ def _timeseries(
             fontsize=9,
         )
         a2.plot(t, tr["cmd"], lw=0.8, color="C2")
-        a2.set_ylabel("command (β2, N·s/m)" if c["damper"].startswith("[") else "command")
+        a2.set_ylabel(f"damper command ({command_unit(cfg.case(c['name']).options)})")
         a2.set_xlabel("t (s)")
         a2.grid(True, alpha=0.3)
         name = f"timeseries-{_slug(c['name'])}.png"
@@ -618,11 +637,12 @@ def _timeseries(
         members = [(n, tr) for n, (gg, tr) in traces.items() if gg == g]
         if not members:
             continue
+        # Each case its own y-range: a shared one would clip the worst (passive-off).
         fig, axes = plt.subplots(
             len(members),
             1,
             sharex=True,
-            sharey=True,
+            sharey=False,
             figsize=(9, 1.25 * len(members) + 1),
             constrained_layout=True,
             squeeze=False,
@@ -633,8 +653,6 @@ def _timeseries(
             ax.plot(t, tr["z2"] * 1e3, lw=1.0, color="C3")
             ax.text(0.01, 0.85, n, transform=ax.transAxes, fontsize=8)
             ax.grid(True, alpha=0.3)
-        lim = max(float(np.nanmax(np.abs(tr["z0"]))) for _, tr in members) * 1e3 * 3
-        axes[0, 0].set_ylim(-lim, lim)
         axes[-1, 0].set_xlabel("t (s)")
         fig.supylabel("z0 (grey), z2 (red), mm", fontsize=9)
         fig.suptitle(f"{g}: object displacement, same disturbance for every case", fontsize=10)
@@ -676,7 +694,9 @@ def _distributions(
         ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=8)
         ax.set_xscale("log")
         ax.invert_yaxis()
-        ax.set_xlabel(f"{objective} (whiskers 5–95 %)")
+        ax.set_xlabel(
+            f"{objective} ({METRIC_UNITS.get(objective) or '1'}); box 25–75 %, whiskers 5–95 %"
+        )
         ax.set_title(f"{g}: {objective} over the replicates (* idealised actuator)", fontsize=10)
         ax.grid(True, axis="x", alpha=0.3, which="both")
         name = f"distribution-{_slug(g)}.png"
@@ -718,7 +738,10 @@ def _distributions(
             for (lab, v), col in zip(STUDY_RATIOS.items(), ("C3", "C1")):
                 ax.axvline(v, color=col, ls="--", lw=1, label=f"study: {lab}")
             ax.legend(loc="lower right", fontsize=8)
-            ax.set_xlabel(f"{ref} / case, per replicate ({objective}; > 1: better than passive)")
+            ax.set_xlabel(
+                f"{ref} / case, per replicate, of {objective} (1; > 1: better than passive); "
+                "box 25–75 %, whiskers 5–95 %"
+            )
             ax.set_title(
                 f"{g}: improvement over the passive mount (* idealised actuator)", fontsize=10
             )
@@ -777,12 +800,21 @@ def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str
             else None
         )
         im = ax.imshow(z, origin="lower", aspect="auto", norm=norm, cmap="viridis")
+        # At most ~12 labelled ticks an axis, slanted, so they do not overlap.
+        sx = max(1, len(med.columns) // 12)
+        sy = max(1, len(med.index) // 12)
         ax.set_xticks(
-            range(len(med.columns)), [f"{v:.3g}" for v in med.columns], rotation=45, fontsize=7
+            range(0, len(med.columns), sx),
+            [f"{v:.3g}" for v in med.columns[::sx]],
+            rotation=45,
+            ha="right",
+            fontsize=7,
         )
-        ax.set_yticks(range(len(med.index)), [f"{v:.3g}" for v in med.index], fontsize=7)
-        ax.set_xlabel(kx)
-        ax.set_ylabel(ky)
+        ax.set_yticks(
+            range(0, len(med.index), sy), [f"{v:.3g}" for v in med.index[::sy]], fontsize=7
+        )
+        ax.set_xlabel(f"{kx} ({key_unit(kx, cfg.cases) or '1'})")
+        ax.set_ylabel(f"{ky} ({key_unit(ky, cfg.cases) or '1'})")
         for i in range(z.shape[0]):
             for j in range(z.shape[1]):
                 d = int(div.iloc[i, j]) if div is not None else 0
@@ -793,7 +825,8 @@ def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str
         if np.isfinite(z).any():
             i, j = np.unravel_index(np.nanargmin(z), z.shape)
             ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="r", lw=2))
-        fig.colorbar(im, ax=ax, label=f"median {objective}")
+        unit = metric_units(cfg.cases).get(objective) or "1"
+        fig.colorbar(im, ax=ax, label=f"median {objective} ({unit})")
         others = [a.key for a in grid[2:]]
         ax.set_title(
             f"{c.name}: median {objective} over replicates"
@@ -807,52 +840,6 @@ def _heatmaps(cfg: Any, df: pd.DataFrame, objective: str, out: Path) -> dict[str
     return files
 
 
-def harmonic_sweep(info: CaseInfo, cfg: Any, freqs: np.ndarray, amplitude: float) -> np.ndarray:
-    """z2_rms / z0_rms of the case under harmonic base motion (its nonlinear
-    model, controller included), steady state: each frequency runs
-    max(3 s, 30 periods) and is measured over the second half."""
-    from mrsweep import _core
-
-    opts = {k: v for k, v in info.options.items() if not k.startswith("disturbance.")}
-    opts["disturbance.kind"] = "harmonic"
-    base = {k: v for k, v in info.params.items() if not k.startswith("disturbance.")}
-    base["disturbance.amplitude"] = float(amplitude)
-    base["disturbance.phase"] = 0.0
-    dt = base["run.dt"]
-    out = np.full(len(freqs), np.nan)
-    for i, f in enumerate(freqs):
-        t_end = max(3.0, 30.0 / f)
-        p = dict(
-            base,
-            **{
-                "disturbance.freq_hz": float(f),
-                "run.t_end": t_end,
-                "run.t_start_metrics": math.floor(t_end / 2 * f) / f
-                if f * t_end > 4
-                else t_end / 2,
-            },
-        )
-        if p["run.t_start_metrics"] >= t_end - dt:
-            p["run.t_start_metrics"] = t_end / 2
-        res = _core.run_batch(opts, p, {}, np.array([0], dtype=np.uint64))
-        if int(res["status"][0]) == 0:
-            out[i] = float(res["transmissibility"][0])
-    return out
-
-
-def _frf_amplitude(info: CaseInfo) -> float:
-    p = info.params
-    for k, scale in (
-        ("disturbance.amplitude", 1.0),
-        ("disturbance.rms", math.sqrt(2.0)),
-        ("disturbance.height", 0.5),
-    ):
-        v = p.get(k)
-        if v:
-            return abs(v) * scale
-    return 1e-3
-
-
 def _group_frf(
     cfg: Any,
     names: list[str],
@@ -860,49 +847,39 @@ def _group_frf(
     points: int,
     infos: dict[str, CaseInfo],
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], str]:
-    """Transmissibility per case: ``mrsweep.frf.frequency_response`` when that
-    module is there (one replicate, a settling horizon capped at
-    FRF_MAX_HORIZON s), else :func:`harmonic_sweep`. Returns the curves and a
-    note on the amplitude used."""
+    """Transmissibility per case: ``mrsweep.frf.frequency_response`` (one
+    replicate, a settling horizon capped at FRF_MAX_HORIZON s). Returns the
+    curves and a note on the amplitude used."""
+    res = _restore_floats(json.loads(json.dumps(cfg.resolved, default=_json_default)))
+    res["run"]["replications"] = 1
+    res["run"].pop("record", None)
+    res["run"].pop("chunk_size", None)
+    res["case"] = [c for c in res["case"] if c["name"] in names]
     try:
-        from mrsweep import frf
-    except ImportError:
-        frf = None
-    if frf is not None:
-        res = _restore_floats(json.loads(json.dumps(cfg.resolved, default=_json_default)))
-        res["run"]["replications"] = 1
-        res["run"].pop("record", None)
-        res["run"].pop("chunk_size", None)
-        res["case"] = [c for c in res["case"] if c["name"] in names]
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", MrsweepWarning)
-                frame = frf.frequency_response(
-                    res,
-                    freqs_range[0],
-                    freqs_range[1],
-                    points,
-                    window_periods=FRF_WINDOW_PERIODS,
-                    max_horizon=FRF_MAX_HORIZON,
-                )
-            curves = {}
-            for n in names:
-                sub = frame[frame["case"] == n].sort_values("freq_hz")
-                tr = np.where(sub["status"] == "ok", sub["transmissibility"], np.nan)
-                curves[n] = (sub["freq_hz"].to_numpy(dtype=float), np.asarray(tr, dtype=float))
-            return curves, "mrsweep.frf (steady state; amplitude: the disturbance's, else 1 mm)"
-        except Exception as exc:  # noqa: BLE001 - fall back on the report's own sweep
-            warnings.warn(
-                f"mrsweep.frf failed ({exc}); using the report's harmonic sweep",
-                MrsweepWarning,
-                stacklevel=2,
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MrsweepWarning)
+            frame = frequency_response(
+                res,
+                freqs_range[0],
+                freqs_range[1],
+                points,
+                window_periods=FRF_WINDOW_PERIODS,
+                max_horizon=FRF_MAX_HORIZON,
             )
+        curves = {}
+        for n in names:
+            sub = frame[frame["case"] == n].sort_values("freq_hz")
+            tr = np.where(sub["status"] == "ok", sub["transmissibility"], np.nan)
+            curves[n] = (sub["freq_hz"].to_numpy(dtype=float), np.asarray(tr, dtype=float))
+        return curves, "mrsweep.frf (steady state; amplitude: the disturbance's, else 1 mm)"
+    except Exception as exc:  # noqa: BLE001 - a report goes on without the curves
+        warnings.warn(
+            f"mrsweep.frf failed ({exc}); no transmissibility curves",
+            MrsweepWarning,
+            stacklevel=2,
+        )
     freqs = np.geomspace(*freqs_range, points)
-    amp = _frf_amplitude(infos[names[0]])
-    return (
-        {n: (freqs, harmonic_sweep(infos[n], cfg, freqs, amp)) for n in names},
-        f"harmonic sweep, amplitude {amp * 1e3:.3g} mm",
-    )
+    return {n: (freqs, np.full(points, np.nan)) for n in names}, "mrsweep.frf failed"
 
 
 def _transmissibility(
@@ -959,7 +936,7 @@ def _transmissibility(
         ax.set_yscale("log")
         ax.axhline(1.0, color="0.5", lw=0.8)
         ax.set_xlabel("frequency (Hz)")
-        ax.set_ylabel("transmissibility z2_rms / z0_rms")
+        ax.set_ylabel("transmissibility z2_rms / z0_rms (1)")
         ax.set_title(
             f"{g} cases under harmonic base motion — {how}\n"
             "(markers: nonlinear model with its controller; dotted: linear analytic, passive)",
@@ -1064,5 +1041,8 @@ def main(args: Any) -> int:
         precision=getattr(args, "precision", PRECISION),
         allow_partial=getattr(args, "allow_partial", False),
     )
+    partial = json.loads((out / "summary.json").read_text(encoding="utf-8")).get("partial")
+    if partial:
+        print(partial)
     print(f"report: {out / 'summary.md'}")
     return 0

@@ -9,13 +9,14 @@ from typing import TYPE_CHECKING, Any
 from mrsweep import _core
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError
+from mrsweep.output import METRIC_NAMES
+from mrsweep.signals import interruptible
 
 if TYPE_CHECKING:  # pandas costs ~0.3 s to import; `mrsweep run` never needs it
     import pandas as pd
 
-#: Metric columns of SPEC §5, in output order (the Rust core's order).
-METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
-METRIC_UNITS: dict[str, str] = dict(zip(_core.METRIC_NAMES, _core.METRIC_UNITS))
+__all__ = ["METRIC_NAMES", "SimulationResult", "simulate", "write_trace"]
+
 TRACE_UNITS: dict[str, str] = {
     "t": "s",
     "z0": "m",
@@ -34,12 +35,6 @@ TRACE_UNITS: dict[str, str] = {
 
 #: ``every`` beyond any step count (the core's steps are at most 1e12).
 MAX_EVERY = 2**62
-
-
-def core_error(exc: ValueError, prefix: str = "") -> ConfigError:
-    """The core's ValueError("key: rule") as a ConfigError naming the key."""
-    key, _, rule = str(exc).partition(": ")
-    return ConfigError(prefix + key, rule or str(exc))
 
 
 @dataclass
@@ -91,12 +86,10 @@ def simulate(
     if not 0 <= scenario < cfg.n_scenarios:
         raise ConfigError("scenario", f"must be in [0, {cfg.n_scenarios}), got {scenario}")
     sc = cfg.scenario(scenario)
-    try:
-        metrics, trace = _core.simulate(
-            sc.options, sc.params, int(sc.seed), every, sc.arrays or None
-        )
-    except ValueError as exc:
-        raise core_error(exc) from None
+    # In a helper thread: a long scenario stays interruptible (Ctrl-C).
+    metrics, trace = interruptible(
+        _core.simulate, sc.options, sc.params, int(sc.seed), every, sc.arrays or None
+    )
     import pandas as pd
 
     frame = pd.DataFrame(trace if trace is not None else {c: [] for c in TRACE_UNITS})
