@@ -254,10 +254,10 @@ impl<'a, R: Real> Base<'a, R> {
                     (R::splat(t.z[at + j]), R::splat(t.v[at + j]))
                 } else {
                     let last = tables.len() - 1;
-                    let t = |l: usize| tables[l.min(last)];
+                    let i = at + j;
                     (
-                        R::from_fn(|l| t(l).z[at + j]),
-                        R::from_fn(|l| t(l).v[at + j]),
+                        R::from_fn(|l| tables[l.min(last)].z[i]),
+                        R::from_fn(|l| tables[l.min(last)].v[i]),
                     )
                 }
             }

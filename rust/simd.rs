@@ -155,7 +155,13 @@ impl Real for F64x16 {
     }
     #[inline(always)]
     fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
-        Self::from_array(std::array::from_fn(|l| f(l)))
+        // A plain loop: std::array::from_fn is not always inlined, and this
+        // gathers per-lane base motion at every stage.
+        let mut a = [0.0; Self::WIDTH];
+        for (l, v) in a.iter_mut().enumerate() {
+            *v = f(l);
+        }
+        Self::from_array(a)
     }
     #[inline(always)]
     fn lane(&self, l: usize) -> f64 {
@@ -397,7 +403,13 @@ impl Real for F64x8 {
     }
     #[inline(always)]
     fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
-        Self::from_array(std::array::from_fn(|l| f(l)))
+        // A plain loop: std::array::from_fn is not always inlined, and this
+        // gathers per-lane base motion at every stage.
+        let mut a = [0.0; Self::WIDTH];
+        for (l, v) in a.iter_mut().enumerate() {
+            *v = f(l);
+        }
+        Self::from_array(a)
     }
     #[inline(always)]
     fn lane(&self, l: usize) -> f64 {
