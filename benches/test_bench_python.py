@@ -55,3 +55,37 @@ def test_small_sweep(benchmark, cfg, tmp_path):
 
     out = benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=1)
     assert len(mrsweep.read_results(out)) == 128
+
+
+@pytest.fixture(scope="module")
+def part_table():
+    """One full chunk's table (5,000 scenarios, the bench config's 23 columns)."""
+    import numpy as np
+    import pyarrow as pa
+
+    rng = np.random.default_rng(0)
+    return pa.table({f"c{i}": rng.random(5_000) for i in range(23)})
+
+
+@pytest.mark.benchmark(group="part-write")
+def test_part_write_plain(benchmark, part_table, tmp_path):
+    """A part as before the integrity checks: pq.write_table to a file, renamed."""
+    import os
+
+    import pyarrow.parquet as pq
+
+    def write():
+        pq.write_table(part_table, tmp_path / ".p.tmp")
+        os.replace(tmp_path / ".p.tmp", tmp_path / "p.parquet")
+
+    benchmark(write)
+
+
+@pytest.mark.benchmark(group="part-write")
+def test_part_write_checked(benchmark, part_table, tmp_path):
+    """A part as mrsweep writes it: CRC32 page checksums, its BLAKE2b content
+    hash (for the manifest), then the rename."""
+    from mrsweep.output import write_parquet_atomic
+
+    digest = benchmark(write_parquet_atomic, part_table, tmp_path / "p.parquet")
+    assert digest.startswith("blake2b-128:")
