@@ -376,12 +376,14 @@ def test_sigkill_of_the_parent_takes_the_loky_workers_down(tmp_path, reference):
     same_table(out, ref)
 
 
-def test_double_ctrl_c_under_dask_is_quiet(tmp_path, reference):
-    pytest.importorskip("dask.distributed")
+@pytest.mark.parametrize("backend", ["dask", "loky"])
+def test_double_ctrl_c_is_quiet(tmp_path, reference, backend):
+    if backend == "dask":
+        pytest.importorskip("dask.distributed")
     cfg, ref = reference
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        mrsweep_cmd("run", cfg, "-o", out, "-j", "2", "--backend", "dask", "--no-progress"),
+        mrsweep_cmd("run", cfg, "-o", out, "-j", "2", "--backend", backend, "--no-progress"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,

@@ -536,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # From the first moment: a signal while the parser (or a config) loads is
     # an interruption like any other, not a traceback.
-    with stop_signals_as_interrupts():
+    with stop_signals_as_interrupts(exiting=argv is None):  # None: the command itself
         try:
             return _main(argv)
         except KeyboardInterrupt as e:

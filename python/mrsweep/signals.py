@@ -40,7 +40,11 @@ def _handler(signum: int, frame: Any) -> None:
 
 
 @contextlib.contextmanager
-def stop_signals_as_interrupts() -> Iterator[None]:
+def stop_signals_as_interrupts(exiting: bool = False) -> Iterator[None]:
+    """The handlers for the ``with`` block. ``exiting``: the process ends right
+    after the block (the ``mrsweep`` command), so once interrupted it goes on
+    ignoring stop signals — a second Ctrl-C that comes after the clean-up but
+    before the interpreter is gone must not kill it with a traceback."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -49,8 +53,9 @@ def stop_signals_as_interrupts() -> Iterator[None]:
     try:
         yield
     finally:
+        interrupted = _state["hit"] is not None
         for s, h in old.items():
-            signal.signal(s, h)
+            signal.signal(s, signal.SIG_IGN if exiting and interrupted else h)
         _state.update(installed=False, hit=None, pending=None, depth=0)
 
 
