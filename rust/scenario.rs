@@ -17,7 +17,7 @@ pub const DIVERGENCE_LIMIT: f64 = 1e3;
 /// Steps tabulated per block of base motion.
 pub(crate) const BLOCK: usize = 1024;
 
-/// Recorded signals, decimated by `every` (SPEC §5 trace columns).
+/// Recorded signals, decimated by `every` (the trace columns of README.md).
 #[derive(Debug, Clone, Default)]
 pub struct Trace {
     pub t: Vec<f64>,

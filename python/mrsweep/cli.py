@@ -1,4 +1,4 @@
-"""The ``mrsweep`` command line (SPEC §9).
+"""The ``mrsweep`` command line (README.md, "Command line").
 
 Exit codes: 0 success; 2 a bad config or bad usage (one line
 ``mrsweep: error: <key>: <rule>`` on stderr, no traceback, nothing written);

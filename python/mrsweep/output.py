@@ -1,4 +1,4 @@
-"""The output directory of a sweep (SPEC §7).
+"""The output directory of a sweep (README.md, "Output").
 
 Layout::
 
@@ -14,7 +14,7 @@ only ever sees complete files.
 The scenario table's columns: ``scenario_id`` (int64), ``case`` (dictionary of
 all the run's case names, in case order), ``point_id``, ``replicate`` (int64),
 ``seed`` (uint64), one float64 column per swept key (its dotted path), the
-metrics of SPEC §5 in ``METRIC_NAMES`` order, ``status`` (dictionary "ok" /
+metrics of the README's metric table in ``METRIC_NAMES`` order, ``status`` (dictionary "ok" /
 "diverged") and ``diverged_at`` (s; NaN when ok). Units are in each Arrow
 field's metadata under ``b"unit"``.
 """
@@ -67,6 +67,7 @@ _TRACE_RE = re.compile(r"^scenario-(\d+)\.parquet$")
 
 
 # ---------------------------------------------------------------- units
+
 
 def command_unit(options: Mapping[str, str]) -> str:
     """The damper's command unit (the core's, for the case's model)."""

@@ -1,4 +1,4 @@
-"""The sweep driver: ``mrsweep.sweep`` and ``mrsweep.read_results`` (SPEC §7–§8).
+"""The sweep driver: ``mrsweep.sweep`` and ``mrsweep.read_results`` (README.md, "Output").
 
 The scenarios are split into chunks (``Config.chunks``, never spanning two
 cases); each chunk is one call of ``_core.run_batch``, which runs it with the
