@@ -1,4 +1,4 @@
-"""The ``mrsweep`` command line (SPEC §9).
+"""The ``mrsweep`` command line (README.md, "Command line").
 
 Exit codes: 0 success; 2 a bad config or bad usage (one line
 ``mrsweep: error: <key>: <rule>`` on stderr, no traceback, nothing written);
@@ -556,7 +556,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # From the first moment: a signal while the parser (or a config) loads is
     # an interruption like any other, not a traceback.
-    with stop_signals_as_interrupts():
+    with stop_signals_as_interrupts(exiting=argv is None):  # None: the command itself
         try:
             return _main(argv)
         except KeyboardInterrupt as e:
