@@ -963,3 +963,48 @@ fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
         assert!(r.metrics.iter().all(|m| m.is_nan()));
     }
 }
+
+#[test]
+fn semi_active_sensor_noise_adds_the_streams_draws_v2_first() {
+    // rust/controller.rs: each velocity gets its own draw of the sensor-noise
+    // stream, v2's first: the first sample sees v2 + rms·g1 and v1 + rms·g2.
+    use crate::rng::{keyed, STREAM_SENSOR_NOISE};
+    use rand_distr::{Distribution, StandardNormal};
+    let (rms, c_sky, seed) = (0.05, 500.0, 0xBB3C_8EED_90DB_034D_u64);
+    let mut inside = 0;
+    for (v1, v2) in [
+        (0.1, 0.3),
+        (-0.2, -0.25),
+        (0.05, -0.1),
+        (-0.5, 0.5),
+        (0.2, 1.0),
+    ] {
+        let p = plant()
+            .with_opt("controller.law", "skyhook")
+            .with("controller.c_sky", c_sky)
+            .with("controller.sensor_noise_rms", rms)
+            .with("run.initial_state.v1", v1)
+            .with("run.initial_state.v2", v2)
+            .with("run.t_end", 0.001);
+        let (_, tr) = run(&p, seed);
+        let mut g = keyed(seed, STREAM_SENSOR_NOISE);
+        let n2: f64 = StandardNormal.sample(&mut g);
+        let n1: f64 = StandardNormal.sample(&mut g);
+        let (s1, s2) = (v1 + rms * n1, v2 + rms * n2);
+        let ds = s2 - s1;
+        let c = if s2 * ds > 0.0 {
+            c_sky * s2 * ds / (ds * ds).max(1e-12)
+        } else {
+            0.0
+        };
+        let want = c.clamp(BETA_MIN, BETA_MAX);
+        // Measured: 0 (the same operations).
+        assert!(
+            (tr.cmd[0] - want).abs() <= 4e-16 * want,
+            "{} vs {want}",
+            tr.cmd[0]
+        );
+        inside += (want > BETA_MIN && want < BETA_MAX) as usize;
+    }
+    assert!(inside >= 2, "{inside} commands inside the range");
+}
