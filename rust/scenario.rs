@@ -2,14 +2,15 @@
 //! the fixed-step loop that ties plant, damper, controller, disturbance and
 //! metrics together.
 
-use crate::controller::{Controller, Measurement};
-use crate::damper::Damper;
+use crate::controller::{Controller, Law, Measurement};
+use crate::damper::{Damper, DamperModel};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
 use crate::integrator::Rk4;
 use crate::metrics::{Metrics, Point, Status, N_METRICS};
 use crate::model::{Mount, Outputs, Plant, StageInput, State, V1, V2, Z1, Z2};
 use crate::params::Params;
+use crate::stability::check_damped_step;
 
 /// |z| beyond this (m) counts as divergence.
 pub const DIVERGENCE_LIMIT: f64 = 1e3;
@@ -34,21 +35,6 @@ pub struct Trace {
 }
 
 impl Trace {
-    pub const COLUMNS: [&'static str; 12] = [
-        "t",
-        "z0",
-        "v0",
-        "z1",
-        "v1",
-        "z2",
-        "v2",
-        "a2",
-        "cmd",
-        "beta2",
-        "damper_force",
-        "f2",
-    ];
-
     pub fn columns(&self) -> [(&'static str, &Vec<f64>); 12] {
         [
             ("t", &self.t),
@@ -91,8 +77,9 @@ pub struct Scenario {
 
 impl Scenario {
     pub fn from_params(p: &Params, seed: u64) -> Result<Self> {
-        let t_end = p.positive("run.t_end")?;
-        let dt = p.positive("run.dt")?;
+        p.check_known()?;
+        let t_end = p.get("run.t_end")?;
+        let dt = p.get("run.dt")?;
         if dt >= t_end {
             return Err(Error::config(
                 "run.dt",
@@ -106,22 +93,35 @@ impl Scenario {
                 "t_end/dt must be at most 1e12 steps",
             ));
         }
-        let t_start_metrics = p.non_negative_or("run.t_start_metrics", 0.0)?;
+        let t_start_metrics = p.get("run.t_start_metrics")?;
         if t_start_metrics >= t_end {
             return Err(Error::config("run.t_start_metrics", "must be < run.t_end"));
         }
         let plant = Plant::from_params(p)?;
         plant.check_step(dt)?;
-        let damper = Damper::from_params(p)?;
-        let substeps = damper.substeps(dt)?;
-        let controller = Controller::from_params(p, &damper, dt, seed)?;
+        let mount = Mount {
+            plant,
+            damper: Damper::from_params(p)?,
+        };
+        let substeps = mount.substeps(dt)?;
+        let (plant, damper) = (&mount.plant, &mount.damper);
+        let controller = Controller::from_params(p, damper, dt, seed)?;
+        if matches!(damper.model, DamperModel::Viscous) {
+            // A passive damper only ever holds its command; a controlled one
+            // reaches both ends of its range.
+            let held = match &controller.law {
+                Law::Passive { command } => vec![*command],
+                _ => vec![damper.cmd_min, damper.cmd_max],
+            };
+            check_damped_step(plant, &held, dt)?;
+        }
         let disturbance = Disturbance::from_params(p, seed)?;
         let mut x0 = State::zeros();
         for (i, key) in ["z1", "v1", "z2", "v2"].iter().enumerate() {
-            x0[[Z1, V1, Z2, V2][i]] = p.finite_or(&format!("run.initial_state.{key}"), 0.0)?;
+            x0[[Z1, V1, Z2, V2][i]] = p.get(&format!("run.initial_state.{key}"))?;
         }
         Ok(Scenario {
-            mount: Mount { plant, damper },
+            mount,
             controller,
             disturbance,
             dt,
@@ -309,7 +309,7 @@ impl Trace {
     /// An empty trace with room for `rows` rows, or a config error (never an
     /// allocation abort) when they exceed `MAX_TRACE_BYTES` or the memory.
     pub fn with_rows(rows: u64, n_steps: usize, every: usize) -> Result<Trace> {
-        let bytes = rows.saturating_mul(8 * Self::COLUMNS.len() as u64);
+        let bytes = rows.saturating_mul(8 * Trace::default().columns().len() as u64);
         let advice = |what: &str| {
             // rows scale as 1/every: this many times fewer fit under the limit
             let k = (every as u64).saturating_mul(bytes / MAX_TRACE_BYTES + 1);

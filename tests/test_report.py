@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from mrsweep.cli import main as cli_main
 from mrsweep.errors import ConfigError
-from mrsweep.report import _case_infos, analytic_transmissibility, harmonic_sweep, make_report
+from mrsweep.report import _case_infos, _group_frf, analytic_transmissibility, make_report
 from mrsweep.runner import read_results, sweep
 
 DIST = {"kind": "uniform-random", "amplitude": 1e-3, "sample_hz": 10.0}
@@ -225,7 +225,7 @@ def test_time_history_replays_the_reported_scenario(run, tmp_path, monkeypatch):
             ), (k, name)
 
 
-def test_harmonic_sweep_matches_the_linear_analytic_curve():
+def test_report_frf_matches_the_linear_analytic_curve():
     cfg_dict = {
         **CONFIG,
         "case": [CONFIG["case"][0]],
@@ -233,11 +233,12 @@ def test_harmonic_sweep_matches_the_linear_analytic_curve():
     }
     cfg = mrsweep.load_config(cfg_dict)
     info = _case_infos(cfg)[0]
-    f = np.array([1.5, 5.0, 12.0])
-    got = harmonic_sweep(info, cfg, f, 1e-3)
+    curves, _ = _group_frf(cfg, [info.name], (1.5, 12.0), 3, {info.name: info})
+    f, got = curves[info.name]
     want = analytic_transmissibility(f, 50.0, 500.0, 2e6, 2e5, 2e3, 2000.0)
-    # The report's short runs keep some transient; measured 1.5e-8, 1.7e-4, 6.7e-3.
-    assert np.all(np.abs(got / want - 1.0) < [1.5e-7, 1.6e-3, 0.02])
+    # The report's curves are mrsweep.frf's steady state (its settling horizon
+    # capped at FRF_MAX_HORIZON): measured 5.6e-7, 5.5e-7, 5.3e-7 at 1.5, 4.2, 12 Hz.
+    assert np.all(np.abs(got / want - 1.0) < 5e-6)
 
 
 def test_cli_report(run, tmp_path, capsys):

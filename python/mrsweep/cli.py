@@ -35,14 +35,29 @@ def interrupted_code(exc: BaseException) -> int:
 #: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
 DELEGATED = ("report", "tune", "frf", "sensitivity")
 #: The commands in the order the README and ``--help`` list them.
-COMMAND_ORDER = ("run", "validate", "simulate", "report", "tune", "frf", "sensitivity", "verify")
-DEFAULT_OBJECTIVE = "z2_abs_integral"
+COMMAND_ORDER = (
+    "run",
+    "validate",
+    "simulate",
+    "report",
+    "tune",
+    "frf",
+    "sensitivity",
+    "verify",
+    "keys",
+)
 
 
 def _metric_names() -> tuple[str, ...]:
     from mrsweep.output import METRIC_NAMES
 
     return METRIC_NAMES
+
+
+def _default_objective() -> str:
+    from mrsweep.output import DEFAULT_OBJECTIVE
+
+    return DEFAULT_OBJECTIVE
 
 
 def _err(msg: str) -> None:
@@ -113,6 +128,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     from mrsweep import __version__
 
     metrics = _metric_names()
+    objective = _default_objective()
     p = argparse.ArgumentParser(
         prog="mrsweep",
         description="Monte Carlo sweeps of a two-mass vibration mount with an MR damper.",
@@ -170,7 +186,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     r.add_argument(
         "--objective",
         choices=metrics,
-        default=DEFAULT_OBJECTIVE,
+        default=objective,
         metavar="METRIC",
         help="metric the summary's best scenario minimises",
     )
@@ -210,7 +226,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     rep.add_argument(
         "--objective",
         choices=metrics,
-        default=DEFAULT_OBJECTIVE,
+        default=objective,
         metavar="METRIC",
         help=objective_help,
     )
@@ -222,7 +238,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     t.add_argument(
         "--objective",
         choices=metrics,
-        default=DEFAULT_OBJECTIVE,
+        default=objective,
         metavar="METRIC",
         help=objective_help,
     )
@@ -260,7 +276,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sa.add_argument(
         "--metric",
         choices=metrics,
-        default=DEFAULT_OBJECTIVE,
+        default=objective,
         metavar="METRIC",
         help="metric whose variance is apportioned",
     )
@@ -268,9 +284,17 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "-o", "--output", metavar="FILE.json", help="write the indices as JSON (default: none)"
     )
 
+    k = command_parser("keys", "the config keys: rules, defaults, units, what they are for")
+    k.add_argument(
+        "section",
+        nargs="?",
+        metavar="SECTION",
+        help="a section (damper), or a model, law or kind (bouc-wen, pid, chirp); default: all",
+    )
+
     if command in DELEGATED:
-        mod = _optional_module(command)
-        hook = getattr(mod, "add_arguments", None) if mod is not None else None
+        mod = importlib.import_module(f"mrsweep.{command}")
+        hook = getattr(mod, "add_arguments", None)
         if callable(hook):
             hook({"report": rep, "tune": t, "frf": f, "sensitivity": sa}[command])
     return p
@@ -310,15 +334,6 @@ def _subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentP
         if isinstance(action, argparse._SubParsersAction):
             return action.choices[name]
     raise KeyError(name)
-
-
-def _optional_module(name: str) -> Any:
-    try:
-        return importlib.import_module(f"mrsweep.{name}")
-    except ModuleNotFoundError as e:
-        if e.name == f"mrsweep.{name}":
-            return None
-        raise
 
 
 def _command_of(argv: Sequence[str]) -> str | None:
@@ -443,8 +458,8 @@ def _kept(root: Path) -> str | None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from mrsweep.config import load_config
     from mrsweep.errors import ConfigError
-    from mrsweep.output import command_unit
-    from mrsweep.simulation import METRIC_UNITS, simulate, write_trace
+    from mrsweep.output import METRIC_UNITS, command_unit
+    from mrsweep.simulation import simulate, write_trace
 
     cfg = load_config(args.config)
     if args.output is not None and Path(args.output).suffix not in (".parquet", ".pq", ".csv"):
@@ -513,12 +528,16 @@ def plot_trace(frame: Any, path: Path, title: str = "", command_unit: str = "") 
 
 
 def cmd_delegated(args: argparse.Namespace) -> int:
-    mod = _optional_module(args.command)
-    if mod is None or not callable(getattr(mod, "main", None)):
-        _err(f"the {args.command!r} command is not available in this version of mrsweep")
-        return EXIT_USAGE
+    mod = importlib.import_module(f"mrsweep.{args.command}")
     code = mod.main(args)
     return EXIT_OK if code is None else int(code)
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    from mrsweep.keys import text_table
+
+    sys.stdout.write(text_table(args.section))
+    return EXIT_OK
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
@@ -526,6 +545,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "validate": cmd_validate,
     "simulate": cmd_simulate,
     "verify": cmd_verify,
+    "keys": cmd_keys,
     **{name: cmd_delegated for name in DELEGATED},
 }
 

@@ -85,8 +85,8 @@ import pandas as pd
 from mrsweep import _core
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.output import DEFAULT_OBJECTIVE, METRIC_UNITS
 
-DEFAULT_OBJECTIVE = "z2_abs_integral"
 DEFAULT_BUDGET = 200
 #: Decades either side of a base value (or a physical scale) in the coarse grid.
 DECADES = 2.0
@@ -140,7 +140,7 @@ class TuneResult:
         return self.base_objective / self.objective if self.objective > 0 else math.inf
 
     def to_toml(self) -> str:
-        unit = dict(zip(_core.METRIC_NAMES, _core.METRIC_UNITS)).get(self.objective_name, "")
+        unit = METRIC_UNITS.get(self.objective_name, "")
         lines = [
             f"# mrsweep tune: best gains for case {self.case!r} of config {self.config_name!r}",
             f"# config hash {self.config_hash}",
@@ -245,11 +245,9 @@ def _error_scale(case: Any) -> float:
 def _plant_scales(case: Any) -> tuple[float, float]:
     """(coefficient scale U, first natural frequency ω1 rad/s)."""
     p = case.params
-    m1, m2, c1, c2 = (p.get(f"plant.{k}", math.nan) for k in ("m1", "m2", "c1", "c2"))
-    a = m1 * m2
-    b = -(m1 * c2 + m2 * (c1 + c2))
-    c = c1 * c2
-    w1 = math.sqrt(max((-b - math.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a), 1e-12))
+    m2, c2 = p.get("plant.m2", math.nan), p.get("plant.c2", math.nan)
+    plant = {k: v for k, v in p.items() if k.startswith("plant.")}
+    w1 = max(_core.plant_properties({}, plant)["natural_frequencies"][0], 1e-6)
     lo, hi = _command_range(case)
     if case.options.get("damper.model", "viscous") == "viscous":
         u = hi - lo if math.isfinite(hi - lo) and hi > lo else 2.0 * math.sqrt(c2 * m2)
@@ -259,12 +257,9 @@ def _plant_scales(case: Any) -> tuple[float, float]:
 
 
 def _command_range(case: Any) -> tuple[float, float]:
-    p, model = case.params, case.options.get("damper.model", "viscous")
-    if model == "viscous":
-        return p.get("damper.beta_min", 0.0), p.get("damper.beta_max", math.inf)
-    if model == "bingham":
-        return 0.0, p.get("damper.i_max", 2.0)
-    return 0.0, p.get("damper.v_max", math.inf)
+    """The damper's command range at the case's base point (the core's)."""
+    props = _core.damper_properties(case.options, case.params)
+    return float(props["command_min"]), float(props["command_max"])
 
 
 def _default_scale(key: str, case: Any) -> float:
