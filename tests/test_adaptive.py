@@ -183,3 +183,29 @@ def test_cli_until_runs_and_logs_its_batches(tmp_path, capsys):
     assert "--until: 4 replications, worst relative SE of z2_rms" in err
     u = json.loads((out / "manifest.json").read_text())["until"]
     assert u["reached"] and u["rel"] == pytest.approx(0.1)
+
+
+def test_cli_until_failure_hint_resumes_with_until(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "a.toml"
+    path.write_text(
+        '[run]\nseed = 1\nt_end = 0.2\ndt = 2e-4\nreplications = 4\n'
+        "[plant]\nm1 = 50.0\nm2 = 500.0\nc1 = 2e6\nc2 = 2e5\nbeta1 = 2e3\n"
+        "[damper]\nbeta_min = 200.0\nbeta_max = 2e4\n"
+        '[disturbance]\nkind = "uniform-random"\namplitude = 1e-3\nsample_hz = 10.0\n'
+    )  # fmt: skip
+    real = runner._batch
+    calls = []
+
+    def failing(options, params, columns, seeds, arrays):
+        calls.append(1)
+        if len(calls) == 2:  # the first batch is one chunk: inside the second
+            raise RuntimeError("injected failure")
+        return real(options, params, columns, seeds, arrays)
+
+    monkeypatch.setattr(runner, "_batch", failing)
+    out = tmp_path / "o"
+    args = ["run", str(path), "-o", str(out), "--until", "z2_rms:1%", "--no-progress", "-j", "1"]
+    assert main(args) == 1
+    assert "--until z2_rms:1% --resume" in capsys.readouterr().err
+    monkeypatch.setattr(runner, "_batch", real)
+    assert main([*args, "--resume"]) == 0

@@ -390,6 +390,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         run = partial(run_until, metric=metric, rel=rel, max_replications=cap, log=log)
     elif args.max_replications is not None:
         raise ConfigError("--max-replications", "needs --until METRIC:REL")
+    # An --until run resumes as one (its manifest holds the batch's replications).
+    again = f" --until {args.until}" if args.until is not None else ""
     try:
         out = run(
             cfg,
@@ -411,7 +413,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if kept is not None:
             msg += (
                 f"; {kept} kept in {root} "
-                f"(continue with: mrsweep run {args.config} -o {root} --resume)"
+                f"(continue with: mrsweep run {args.config} -o {root}{again} --resume)"
             )
         print(msg, file=sys.stderr, flush=True)
         return interrupted_code(e)
@@ -421,7 +423,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         kept = _kept(root) or "no chunks"
         _err(
             f"{_error_text(e)}; {kept} kept in {root} (manifest status 'failed'; "
-            f"once fixed, continue with: mrsweep run {args.config} -o {root} --resume)"
+            f"once fixed, continue with: mrsweep run {args.config} -o {root}{again} --resume)"
         )
         return EXIT_FAILED
     print(format_summary(summarize(out, args.objective)))
