@@ -15,7 +15,11 @@ pub mod model;
 pub mod params;
 pub mod rng;
 pub mod scenario;
+pub mod schema;
 pub mod select;
+pub mod stability;
+pub mod state;
+pub mod substeps;
 
 #[cfg(feature = "python")]
 mod python;

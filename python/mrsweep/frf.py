@@ -71,7 +71,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mrsweep import _core
 from mrsweep.config import Config, load_config
+from mrsweep.config.schema import specs
 from mrsweep.errors import ConfigError, MrsweepWarning
 
 #: Base amplitude (m) when the config gives none.
@@ -123,21 +125,14 @@ def _state_matrix(m1: float, m2: float, c1: float, c2: float, b1: float, b2: flo
 
 
 def _least_damping(params: Mapping[str, float], options: Mapping[str, str]) -> float:
-    """β2 (N·s/m) the damper gives at the least: the settling bound's damping."""
-    model = options.get("damper.model", "viscous")
-    beta2 = float(params.get("damper.beta2", 0.0))
-    if model == "viscous":
-        if options.get("controller.law", "passive") == "passive":
-            b = params.get("controller.command", params.get("damper.beta_min", 0.0))
-        else:
-            b = params.get("damper.beta_min", 0.0)
-        return max(float(b), 0.0) if math.isfinite(b) else 0.0
-    if model == "bingham":
-        return float(params.get("damper.c0", 0.0)) + beta2
-    c0a = float(params.get("damper.c0a", 2100.0))
-    c1a = float(params.get("damper.c1a", 28300.0))
-    series = c0a * c1a / (c0a + c1a) if c0a + c1a > 0 else 0.0
-    return series + beta2
+    """β2 (N·s/m) the damper gives at the least: the settling bound's damping
+    (the core's linear part of the damper at its passive command, else at its
+    lowest command)."""
+    command = params.get("controller.command") if "command" in specs(
+        "controller", options.get("controller.law", "passive")
+    ) else None
+    props = _core.damper_properties(dict(options), dict(params), command)
+    return float(props["linear_damping"])
 
 
 def _decay_rate(params: Mapping[str, float], options: Mapping[str, str]) -> tuple[float, float]:
@@ -159,12 +154,10 @@ def _decay_rate(params: Mapping[str, float], options: Mapping[str, str]) -> tupl
 
 
 def natural_frequencies(params: Mapping[str, float]) -> tuple[float, float]:
-    """Undamped natural frequencies (Hz) of the bilateral mount, ascending."""
-    m1, m2, c1, c2 = (params[f"plant.{k}"] for k in ("m1", "m2", "c1", "c2"))
-    k = np.array([[c1 + c2, -c2], [-c2, c2]])
-    w2 = np.linalg.eigvals(np.diag([1.0 / m1, 1.0 / m2]) @ k).real
-    w = np.sqrt(np.sort(np.maximum(w2, 0.0)))
-    return float(w[0] / (2 * np.pi)), float(w[1] / (2 * np.pi))
+    """Undamped natural frequencies (Hz) of the bilateral mount, ascending (the core's)."""
+    plant = {k: v for k, v in params.items() if k.startswith("plant.")}
+    lo, hi = _core.plant_properties({}, plant)["natural_frequencies"]
+    return float(lo / (2 * np.pi)), float(hi / (2 * np.pi))
 
 
 def _check_axis_args(f_min: Any, f_max: Any, points: Any) -> tuple[float, float, int]:
