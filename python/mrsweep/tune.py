@@ -83,7 +83,7 @@ import numpy as np
 import pandas as pd
 
 from mrsweep import _core
-from mrsweep.config import Config, load_config
+from mrsweep.config import Config, load_config, schema
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.output import DEFAULT_OBJECTIVE, METRIC_UNITS
 
@@ -205,19 +205,17 @@ def _tuned_keys(case: Any) -> list[str]:
     return keys
 
 
-#: Numeric controller keys of each law that ``keys=`` may name.
-TUNABLE: dict[str, tuple[str, ...]] = {
-    "pid": ("kp", "ki", "kd", "bias", "n", "kb"),
-    "skyhook": ("c_sky",),
-    "groundhook": ("c_ground",),
-    "hybrid": ("c_sky", "c_ground", "alpha"),
-    "passive": ("command",),
-}
+def tunable(law: str) -> tuple[str, ...]:
+    """Numeric controller keys of a law that ``keys=`` may name: the law's
+    own number keys in the core's schema."""
+    return tuple(
+        k.name for k in schema.KEYS["controller"] if k.type == "number" and law in k.only
+    )
 
 
 def _explicit_keys(case: Any, keys: list[str]) -> list[str]:
     law = case.options.get("controller.law", "passive")
-    allowed = TUNABLE.get(law, ())
+    allowed = tunable(law)
     out = []
     for k in keys:
         short = k.split(".", 1)[1] if k.startswith("controller.") else k
