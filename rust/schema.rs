@@ -602,6 +602,34 @@ mod tests {
     }
 
     #[test]
+    fn a_scenario_refuses_an_unknown_key_and_names_the_nearest() {
+        use crate::error::Error;
+        use crate::params::Params;
+        use crate::scenario::Scenario;
+        let p = Params::reference_plant();
+        assert!(Scenario::from_params(&p, 0).is_ok());
+        let e = Scenario::from_params(&p.clone().with("controller.kpp", 1.0), 0).unwrap_err();
+        assert_eq!(
+            e,
+            Error::Unknown {
+                key: "controller.kpp".into(),
+                suggestion: Some("controller.kp".into())
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "controller.kpp: unknown key (did you mean controller.kp?)"
+        );
+        // A harmonic's index is kept, an option is checked like a number.
+        let e = Scenario::from_params(&p.with_opt("disturbance.harmonics.4.phse", "random"), 0)
+            .unwrap_err();
+        assert_eq!(
+            e.rule(),
+            "unknown key (did you mean disturbance.harmonics.4.phase?)"
+        );
+    }
+
+    #[test]
     fn selector_choices_and_scopes_agree() {
         for s in SECTIONS {
             let Some(sel) = s.selector else { continue };
