@@ -8,7 +8,7 @@ One process runs, on the same machine at the same time, the same work — the
 bench case of the performance issue: reference plant with gravity preload and
 unilateral contact, viscous MR damper [200, 2e4], PID on beta2 sampled every
 step (bias 1000, n = 100, clamping anti-windup) over a 10 x 10 x 20 kp x ki x kd
-grid, harmonic base 1 mm at 15 Hz, dt = 1e-4 over 5 s, every SPEC §5 metric:
+grid, harmonic base 1 mm at 15 Hz, dt = 1e-4 over 5 s, every the README's metric table metric:
 
   c-ref-1t / c-ref-2t   the hand-written C reference limit.c (the directory
                         $MRSWEEP_PERF_REFERENCE names), built as its `run`
@@ -68,7 +68,7 @@ BENCH_TOML = HERE / "bench.toml"
 #: of this repository: the directory MRSWEEP_PERF_REFERENCE names, if set.
 PERF_REFERENCE = Path(os.environ.get("MRSWEEP_PERF_REFERENCE", "/nonexistent"))
 
-# The SPEC §5 metric columns, in the core's order.
+# The the README's metric table metric columns, in the core's order.
 METRICS = list(_core.METRIC_NAMES)
 
 # Targets of the issue: the one-core kernel's steps/s over the peer's.
@@ -282,7 +282,7 @@ def base_at(bc: BenchCase, t: float) -> tuple[float, float]:
 
 
 def finish_metrics(acc: dict[str, np.ndarray], count: int, dt: float) -> dict[str, np.ndarray]:
-    """Accumulated sums -> SPEC §5 metrics, the same operations as mrsweep's
+    """Accumulated sums -> the README's metric table metrics, the same operations as mrsweep's
     Metrics::finish (rectangle rule)."""
     n = float(count)
     z2_rms = np.sqrt(acc["z2_sq"] / n)
@@ -437,7 +437,7 @@ def run_numpy(bc: BenchCase) -> dict[str, np.ndarray]:
         z2 = z2 + h6 * (((v2 + 2.0 * k2z2) + 2.0 * k3z2) + k4z2)
         v1 = v1 + h6 * (((a1k1 + 2.0 * a1k2) + 2.0 * a1k3) + a1k4)
         v2 = v2 + h6 * (((a2k1 + 2.0 * a2k2) + 2.0 * a2k3) + a2k4)
-        # Divergence (SPEC §5): a non-finite state or |z| > 1e3 m.
+        # Divergence (the README's metric table): a non-finite state or |z| > 1e3 m.
         bad |= ~((np.abs(z1) <= 1e3) & (np.abs(z2) <= 1e3) & np.isfinite(v1) & np.isfinite(v2))
     acc["bad"] = bad
     return finish_metrics(acc, n, dt)

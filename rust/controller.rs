@@ -1,4 +1,4 @@
-//! Controllers of SPEC §3. Each is sampled at `rate_hz` (default: every
+//! Controllers of the README's Config, [controller]. Each is sampled at `rate_hz` (default: every
 //! integration step) and holds its command between samples (zero-order
 //! hold); the measurement may be delayed by `delay` and carry Gaussian
 //! `sensor_noise_rms`. Outputs are clamped to the damper's command range.

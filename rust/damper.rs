@@ -1,4 +1,4 @@
-//! MR damper models of SPEC §2. The controller's command is in the damper's
+//! MR damper models of docs/dampers.md. The controller's command is in the damper's
 //! native unit (viscous: N·s/m, bingham: A, bouc-wen: V), clamped to
 //! [cmd_min, cmd_max]; the damper follows it through a first-order lag `tau`
 //! integrated with the state (tau = 0: instantly).
@@ -909,7 +909,7 @@ mod tests {
         }
     }
 
-    /// Laws of SPEC §3 the controller accepts now; extend here when new ones land.
+    /// Laws of the README's Config, [controller] the controller accepts now; extend here when new ones land.
     const LAWS: [&str; 5] = ["passive", "pid", "skyhook", "groundhook", "hybrid"];
 
     fn with_law(p: Params, law: &str, model: &str) -> Params {

@@ -1,4 +1,4 @@
-//! Base motion z0(t), ż0(t) of the foundation (SPEC §4).
+//! Base motion z0(t), ż0(t) of the foundation (the README's Config, [disturbance]).
 //!
 //! A [`Disturbance`] is built once per scenario from the flat, dotted
 //! `disturbance.*` keys (plus `run.t_end` where the kind needs the run length)

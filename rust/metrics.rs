@@ -1,4 +1,4 @@
-//! Online metrics of SPEC §5, accumulated point by point over
+//! Online metrics of the README's metric table, accumulated point by point over
 //! [t_start_metrics, t_end] — no trajectory is stored.
 
 use crate::real::Real;

@@ -1,4 +1,4 @@
-//! The two-mass mount of SPEC §1: m1 on element 1 (C1, β1) over the
+//! The two-mass mount of the README's "The model": m1 on element 1 (C1, β1) over the
 //! foundation, the protected object m2 on element 2 (C2 + MR damper) over m1.
 //! Coordinates point up from static equilibrium; s1 = z1 − z0, s2 = z2 − z1.
 

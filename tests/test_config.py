@@ -1,4 +1,4 @@
-"""Config loading and validation (SPEC §6): every rule names its dotted key."""
+"""Config loading and validation (the README's Config): every rule names its dotted key."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Sweep expansion (SPEC §6): ids, chunks, seeds and random draws."""
+"""Sweep expansion (the README's Config): ids, chunks, seeds and random draws."""
 
 from __future__ import annotations
 

@@ -49,7 +49,7 @@ def test_bilateral_steady_state_matches_analytic_frequency_response(f_hz):
 
 
 def reference_metrics(t_end, dt, amplitude, f_hz, beta2):
-    """The unilateral model integrated by DOP853, written here from SPEC §1."""
+    """The unilateral model integrated by DOP853, written here from the README's "The model"."""
     m1, m2, c1, c2, b1, g = 50.0, 500.0, 2e6, 2e5, 2e3, 9.81
     d1, d2 = (m1 + m2) * g / c1, m2 * g / c2
     w = 2 * np.pi * f_hz

@@ -1,4 +1,4 @@
-"""``mrsweep run --resume`` (SPEC §7): a sweep killed with SIGKILL — twice —
+"""``mrsweep run --resume`` (the README's Output): a sweep killed with SIGKILL — twice —
 resumes to the table of an uninterrupted run; stray temporary files go, broken
 parts are recomputed, a different config is refused."""
 

@@ -1,4 +1,4 @@
-"""Semi-active laws (SPEC §3: skyhook, groundhook, hybrid) through the core.
+"""Semi-active laws (the README's Config, [controller]: skyhook, groundhook, hybrid) through the core.
 
 Sign convention (positive up, element 2 between m1 below and m2 above,
 stroke rate v2 − v1): Karnopp's skyhook asks for the force −c_sky·v2 on m2,
@@ -40,7 +40,7 @@ def run(law, variant, seed=3, every=1, **params):
 
 
 def expected_command(law, variant, v1, v2, lo, hi, c_sky, c_ground, alpha):
-    """The SPEC §3 rule for the viscous damper, written independently."""
+    """The the README's Config, [controller] rule for the viscous damper, written independently."""
     dv = v2 - v1
     sky = v2 * dv > 0
     gnd = -v1 * dv > 0

@@ -46,7 +46,7 @@ the config's own disturbance does not count: the frf's harmonic has phase 0.
     H(jω) = K1·K2 / [(K2 − ω²m2)(K1 + K2 − ω²m1) − K2²],
     K1 = c1 + jω·beta1,  K2 = c2 + jω·β2
 
-(Newton's equations, SPEC §1) for cases with the viscous damper under the
+(Newton's equations, the README's "The model") for cases with the viscous damper under the
 passive law (β2 = controller.command); NaN for every other case (nonlinear
 dampers, controllers, ``equations = "as-printed"``).
 

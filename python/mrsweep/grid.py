@@ -1,4 +1,4 @@
-"""Sweep expansion: scenario ids, seeds and per-scenario parameter columns (SPEC §6).
+"""Sweep expansion: scenario ids, seeds and per-scenario parameter columns (the README's Config).
 
 Scenario ids
     ``0..N-1``, enumerated case by case (in file order), then grid point, then
