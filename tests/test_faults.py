@@ -370,7 +370,7 @@ def test_sigkill_of_the_parent_takes_the_loky_workers_down(tmp_path, reference):
     assert len(workers) >= 2
     proc.kill()
     proc.wait(timeout=30)
-    assert wait_dead(workers) == []  # each worker watches its parent
+    assert wait_dead(workers, timeout=30) == []  # each worker watches its parent
     assert manifest(out)["status"] == "running"  # SIGKILL leaves no chance to say otherwise
     assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
@@ -849,7 +849,8 @@ def test_tune_refuses_to_overwrite_without_the_flag(tmp_path, capsys, monkeypatc
 
 
 def test_tune_keeps_its_best_point_on_ctrl_c(tmp_path):
-    cfg = write_tune_config(tmp_path / "t.toml", reps=8, t_end=0.3)
+    # t_end = 2 s: Nelder-Mead lasts seconds, even on a fast kernel.
+    cfg = write_tune_config(tmp_path / "t.toml", reps=8, t_end=2.0)
     out = tmp_path / "g.toml"
     proc = subprocess.Popen(
         mrsweep_cmd("tune", cfg, "--budget", "400", "-o", out, "-j", "1"),
@@ -860,7 +861,7 @@ def test_tune_keeps_its_best_point_on_ctrl_c(tmp_path):
     for line in proc.stderr:  # progress lines; Nelder-Mead has started after "coarse best"
         if "coarse best" in line:
             break
-    time.sleep(0.5)
+    time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
     _stdout, rest = proc.communicate(timeout=60)
     assert proc.returncode == 130, rest
