@@ -70,6 +70,8 @@ pub struct Measurement<R: Real = f64> {
     pub z2: R,
     pub v2: R,
     pub a2: R,
+    /// The damper's force (f·ṡ ≥ 0 when it dissipates), read with a2.
+    pub f: R,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,6 +200,29 @@ pub enum Law {
     Pid(Pid),
     /// Skyhook, groundhook or hybrid on the measured v1, v2.
     SemiActive(SemiActive),
+    /// Maximum energy dissipation, ADD or PDD (see [`Switching`]).
+    Switching(Switching),
+}
+
+/// The switching laws of the semi-active literature, on the stroke rate
+/// ṡ = v2 − v1 (measured as the skyhook family measures it: v2 and v1, each
+/// with its own noise draw, v2's first; the other signal, f, a2 or s, is
+/// read without noise). "Off" is clamp(0), as for on-off skyhook.
+/// - `max-energy`: maximum energy dissipation, cmd = cmd_max when f·ṡ ≥ 0
+///   (H(0) = 1), else off. A viscous damper's force −β·ṡ always dissipates
+///   (f·ṡ = β·ṡ² ≥ 0), so there it holds β_max: `passive` at β_max (the
+///   Bingham force too has ṡ's sign: it holds i_max; Bouc–Wen switches).
+/// - `add`: acceleration-driven damper (Savaresi et al. 2005): cmd_max when
+///   a2·ṡ > 0, else off.
+/// - `pdd`: power-driven damper (Morselli & Zanasi 2008): the coefficient
+///   that cancels element 2's spring power, β2 = clip(−k·s/ṡ, β_min, β_max)
+///   with s = z2 − z1 and k = `k_pdd` (default plant.c2), never negative;
+///   the division is guarded as skyhook's: −k·s·ṡ / max(ṡ², V_EPS²).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Switching {
+    MaxEnergy,
+    Add,
+    Pdd { k: f64 },
 }
 
 #[derive(Debug, Clone)]
@@ -247,6 +272,9 @@ impl Controller {
             }
             "skyhook" | "groundhook" | "hybrid" => {
                 Law::SemiActive(semi_active_from_params(p, damper, law_name)?)
+            }
+            "max-energy" | "add" | "pdd" => {
+                Law::Switching(switching_from_params(p, damper, law_name)?)
             }
             _ => {
                 let n = p.get("controller.n")?;
@@ -326,7 +354,19 @@ impl Controller {
     /// Whether the law reads the object's acceleration (costs one more
     /// derivative evaluation per step).
     pub fn needs_acceleration(&self) -> bool {
-        matches!(&self.law, Law::Pid(pid) if pid.measure == Measure::A2)
+        let viscous = matches!(self.damper.model, DamperModel::Viscous);
+        match &self.law {
+            Law::Pid(pid) => pid.measure == Measure::A2,
+            Law::Switching(Switching::Add) => true,
+            // The same evaluation gives the damper's force.
+            Law::Switching(Switching::MaxEnergy) => !viscous,
+            _ => false,
+        }
+    }
+
+    /// Whether each sample reads two velocities (two noise draws).
+    fn reads_velocities(&self) -> bool {
+        matches!(self.law, Law::SemiActive(_) | Law::Switching(_))
     }
 
     /// The command held now.
@@ -359,7 +399,7 @@ impl Controller {
     }
 
     fn sample(&mut self, m: &Measurement) -> f64 {
-        let semi = matches!(self.law, Law::SemiActive(_));
+        let semi = self.reads_velocities();
         let (noise, noise_v1) = sensor_noise(self.noise_rms, &mut self.rng, semi);
         let consts = LawConsts::<f64>::gather(|_| self, self.period);
         let mut state = PidState::default();
@@ -414,6 +454,35 @@ fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Sem
         c_sky,
         c_ground,
         alpha,
+    })
+}
+
+fn switching_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Switching> {
+    let viscous = matches!(damper.model, DamperModel::Viscous);
+    if law == "pdd" {
+        if !viscous {
+            return Err(Error::config(
+                "controller.law",
+                "pdd commands a damping coefficient: it needs damper.model = \"viscous\"",
+            ));
+        }
+        let k = match p.get_opt("controller.k_pdd")? {
+            Some(k) => k,
+            None => p.get("plant.c2")?,
+        };
+        return Ok(Switching::Pdd { k });
+    }
+    // Both switch to the highest command, which must be a finite one.
+    if !damper.cmd_max.is_finite() {
+        return Err(Error::config(
+            "damper.beta_max",
+            format!("must be finite for controller.law = \"{law}\" (it switches to beta_max)"),
+        ));
+    }
+    Ok(if law == "add" {
+        Switching::Add
+    } else {
+        Switching::MaxEnergy
     })
 }
 
@@ -619,6 +688,44 @@ impl<R: Real> SemiConsts<R> {
     }
 }
 
+/// The switching laws' constants, one per lane.
+#[derive(Debug, Clone, Copy)]
+pub struct SwitchConsts<R: Real> {
+    add: R::Mask,
+    pdd: R::Mask,
+    k_pdd: R,
+}
+
+impl<R: Real> SwitchConsts<R> {
+    pub fn gather<'a>(law: impl Fn(usize) -> Option<&'a Switching>) -> Self {
+        SwitchConsts {
+            add: R::mask_from_fn(|l| law(l) == Some(&Switching::Add)),
+            pdd: R::mask_from_fn(|l| matches!(law(l), Some(Switching::Pdd { .. }))),
+            k_pdd: R::from_fn(|l| match law(l) {
+                Some(Switching::Pdd { k }) => *k,
+                _ => 0.0,
+            }),
+        }
+    }
+
+    /// The command on the measured v1, v2 (noisy) and the rest of `m`
+    /// (the rules of [`Switching`]).
+    #[inline(always)]
+    pub fn command(&self, m: &Measurement<R>, v1: R, v2: R, r: &RangeConsts<R>) -> R {
+        let zero = R::splat(0.0);
+        let ds = v2 - v1;
+        let max_energy = if r.viscous {
+            r.hi
+        } else {
+            R::select((m.f * ds).ge(zero), r.hi, r.off)
+        };
+        let add = R::select((m.a2 * ds).gt(zero), r.hi, r.off);
+        let c = -self.k_pdd * (m.z2 - m.z1) * ds / (ds * ds).max(R::splat(V_EPS * V_EPS));
+        let pdd = c.max(zero).clamp_to(r.lo, r.hi);
+        R::select(self.pdd, pdd, R::select(self.add, add, max_energy))
+    }
+}
+
 /// Every law's constants, one per lane: each lane runs its own law.
 #[derive(Debug, Clone)]
 pub struct LawConsts<R: Real> {
@@ -628,6 +735,9 @@ pub struct LawConsts<R: Real> {
     is_semi: R::Mask,
     any_pid: bool,
     any_semi: bool,
+    is_switch: R::Mask,
+    any_switch: bool,
+    switch: SwitchConsts<R>,
     period: R,
     pub pid: PidConsts<R>,
     semi: SemiConsts<R>,
@@ -646,8 +756,15 @@ impl<R: Real> LawConsts<R> {
             Law::SemiActive(s) => Some(s),
             _ => None,
         };
+        let switch = |l: usize| match law(l) {
+            Law::Switching(s) => Some(s),
+            _ => None,
+        };
         let lanes = 0..R::WIDTH;
         LawConsts {
+            is_switch: R::mask_from_fn(|l| switch(l).is_some()),
+            any_switch: lanes.clone().any(|l| switch(l).is_some()),
+            switch: SwitchConsts::gather(switch),
             passive: R::mask_from_fn(|l| matches!(law(l), Law::Passive { .. })),
             command: R::from_fn(|l| match law(l) {
                 Law::Passive { command } => *command,
@@ -679,6 +796,12 @@ impl<R: Real> LawConsts<R> {
             let v1 = m.v1 + noise_v1;
             let u = self.semi.command(v1, v2, r);
             cmd = R::select(self.is_semi, u, cmd);
+        }
+        if self.any_switch {
+            let v2 = m.v2 + noise;
+            let v1 = m.v1 + noise_v1;
+            let u = self.switch.command(m, v1, v2, r);
+            cmd = R::select(self.is_switch, u, cmd);
         }
         cmd
     }
@@ -886,6 +1009,33 @@ mod tests {
         let ideal = Damper::viscous(f64::NEG_INFINITY, f64::INFINITY, 0.0);
         let e = Controller::from_params(&base("skyhook"), &ideal, 1e-4, 0).unwrap_err();
         assert_eq!(e.key(), "controller.c_sky");
+        // The switching laws: a finite beta_max to switch to; PDD viscous only.
+        for law in ["max-energy", "add"] {
+            let e = Controller::from_params(&base(law), &ideal, 1e-4, 0).unwrap_err();
+            assert_eq!(e.key(), "damper.beta_max", "{law}");
+        }
+        let bingham = Damper::new(
+            DamperModel::Bingham {
+                c0: 100.0,
+                fy0: 10.0,
+                fy_gain: 500.0,
+                v_eps: 1e-3,
+            },
+            0.0,
+            2.0,
+            0.0,
+            0.0,
+        );
+        let pdd = base("pdd").with("plant.c2", 2e5);
+        let e = Controller::from_params(&pdd, &bingham, 1e-4, 0).unwrap_err();
+        assert_eq!(e.key(), "controller.law");
+        let e = Controller::from_params(&pdd.clone().with("controller.k_pdd", -1.0), &d, 1e-4, 0)
+            .unwrap_err();
+        assert_eq!(e.key(), "controller.k_pdd");
+        match Controller::from_params(&pdd, &d, 1e-4, 0).unwrap().law {
+            Law::Switching(Switching::Pdd { k }) => assert_eq!(k, 2e5),
+            _ => panic!("not pdd"),
+        }
     }
 
     #[test]
@@ -967,7 +1117,16 @@ mod tests {
 
     #[test]
     fn semi_active_forces_are_dissipative() {
-        for law in ["passive", "skyhook", "groundhook", "hybrid"] {
+        let laws = [
+            "passive",
+            "skyhook",
+            "groundhook",
+            "hybrid",
+            "max-energy",
+            "add",
+            "pdd",
+        ];
+        for law in laws {
             for variant in ["continuous", "on-off"] {
                 let mut sc = Scenario::from_params(&plant(law, variant), 11).unwrap();
                 let r = sc.run(1);
@@ -1017,7 +1176,6 @@ impl Controller {
     /// The sensor noise's rms, a fresh copy of its keyed generator, and
     /// whether each sample draws twice (the semi-active laws).
     pub fn sensor(&self) -> (f64, ChaCha8Rng, bool) {
-        let semi = matches!(self.law, Law::SemiActive(_));
-        (self.noise_rms, self.rng.clone(), semi)
+        (self.noise_rms, self.rng.clone(), self.reads_velocities())
     }
 }

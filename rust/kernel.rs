@@ -346,10 +346,11 @@ pub fn run<R: Real, const N: usize>(
         let (z0, v0) = base.at(j);
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
-        let a2 = if needs_a2 {
-            mount.eval(&x, z0, v0, cmd, &mut scratch).a2
+        let (a2, f) = if needs_a2 {
+            let o = mount.eval(&x, z0, v0, cmd, &mut scratch);
+            (o.a2, o.damper_force)
         } else {
-            zero
+            (zero, zero)
         };
         let now = Measurement {
             z0,
@@ -359,6 +360,7 @@ pub fn run<R: Real, const N: usize>(
             z2: x[Z2],
             v2: x[V2],
             a2,
+            f,
         };
         let seen = if delay == 0 {
             now

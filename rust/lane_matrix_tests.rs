@@ -90,6 +90,14 @@ fn law(p: Params, name: &str, native: bool) -> Params {
         "groundhook-on-off-noise" => semi(p, "groundhook")
             .with_opt("controller.variant", "on-off")
             .with("controller.sensor_noise_rms", 1e-3),
+        "max-energy" => p.with_opt("controller.law", "max-energy"),
+        "add" => p.with_opt("controller.law", "add"),
+        "add-rate-delay-noise" => rdn(p.with_opt("controller.law", "add")),
+        "pdd" => p.with_opt("controller.law", "pdd"),
+        "pdd-rate-delay-noise" => rdn(p.with_opt("controller.law", "pdd")),
+        "pdd-k" => p
+            .with_opt("controller.law", "pdd")
+            .with("controller.k_pdd", 3e4),
         _ => unreachable!("{name}"),
     }
 }
@@ -151,11 +159,30 @@ fn disturbance(p: Params, name: &str) -> Params {
     }
 }
 
+/// The switching laws, added after the golden file was recorded: checked
+/// lane against width 1 only (so the golden entries stay byte-identical).
+const SWITCHING_LAWS: [&str; 6] = [
+    "max-energy",
+    "add",
+    "add-rate-delay-noise",
+    "pdd",
+    "pdd-rate-delay-noise",
+    "pdd-k",
+];
+
 /// Every case's name and base parameters.
 fn cases() -> Vec<(String, Params)> {
+    cases_of(&LAWS)
+}
+
+fn cases_of(laws: &[&str]) -> Vec<(String, Params)> {
     let mut out = Vec::new();
-    for l in LAWS {
+    for &l in laws {
         for d in DAMPERS {
+            // PDD commands a coefficient: viscous dampers only.
+            if l.starts_with("pdd") && !d.starts_with("viscous") {
+                continue;
+            }
             for dist in DISTURBANCES {
                 for c in CONTACTS {
                     let native = !d.starts_with("viscous");
@@ -307,6 +334,22 @@ fn batch_bits(out: &BatchOutput) -> Vec<Vec<u64>> {
 #[test]
 fn batch_equals_simulate_on_every_case_and_isa() {
     let cases = cases();
+    for (name, p) in &cases {
+        let want = simulate_case(p);
+        for isa in [0, 1, 2] {
+            crate::lanes::set_isa_cap(isa);
+            let got = batch_bits(&batch_case(p, true));
+            assert_eq!(got, want, "{name}, isa level {isa}");
+        }
+        crate::lanes::set_isa_cap(u8::MAX);
+    }
+}
+
+#[test]
+fn switching_laws_batch_equals_simulate_on_every_case_and_isa() {
+    let cases = cases_of(&SWITCHING_LAWS);
+    // Three laws on four dampers, three PDD cases on the two viscous ones.
+    assert_eq!(cases.len(), (3 * 4 + 3 * 2) * 16);
     for (name, p) in &cases {
         let want = simulate_case(p);
         for isa in [0, 1, 2] {

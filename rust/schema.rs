@@ -287,7 +287,16 @@ impl Section {
 /// Values of `damper.model`.
 pub const MODELS: &[&str] = &["viscous", "bingham", "bouc-wen"];
 /// Values of `controller.law`.
-pub const LAWS: &[&str] = &["passive", "pid", "skyhook", "groundhook", "hybrid"];
+pub const LAWS: &[&str] = &[
+    "passive",
+    "pid",
+    "skyhook",
+    "groundhook",
+    "hybrid",
+    "max-energy",
+    "add",
+    "pdd",
+];
 const SEMI_ACTIVE: &[&str] = &["skyhook", "groundhook", "hybrid"];
 const MR: &[&str] = &["bingham", "bouc-wen"];
 const BW: &[&str] = &["bouc-wen"];
@@ -408,6 +417,8 @@ const CONTROLLER: &[Key] = &[
     num("c_ground", NON_NEGATIVE, unset("the viscous beta_max when finite, else required where used"), "N*s/m", "ground-hook gain (on v1)")
         .only(&["groundhook", "hybrid"]),
     num("alpha", UNIT_INTERVAL, dflt(0.5), "1", "hybrid blend: 1 sky-hook, 0 ground-hook").only(&["hybrid"]),
+    num("k_pdd", NON_NEGATIVE, unset("plant.c2"), "N/m", "power-driven damper: beta2 = clip(-k_pdd*s/s_dot); viscous only")
+        .only(&["pdd"]),
 ];
 
 const TONE: &[&str] = &["harmonic", "chirp"];

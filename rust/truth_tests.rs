@@ -1008,3 +1008,145 @@ fn semi_active_sensor_noise_adds_the_streams_draws_v2_first() {
     }
     assert!(inside >= 2, "{inside} commands inside the range");
 }
+
+/// A viscous mount shaken at 9 Hz (near its upper mode's range), every
+/// step recorded, the switching law `law` sampled every step.
+fn switching_run(law: &str) -> Params {
+    plant()
+        .with_opt("controller.law", law)
+        .with_opt("plant.contact", "bilateral")
+        .with_opt("disturbance.kind", "multi-harmonic")
+        .with("disturbance.harmonics.0.amplitude", 2e-3)
+        .with("disturbance.harmonics.0.freq_hz", 9.0)
+        .with("disturbance.harmonics.1.amplitude", 5e-4)
+        .with("disturbance.harmonics.1.freq_hz", 41.0)
+        .with("run.t_end", 0.3)
+}
+
+#[test]
+fn add_switches_by_a2_times_stroke_rate_on_the_recorded_trace() {
+    // ADD: cmd = beta_max when a2·ṡ > 0, else the off command 200, with a2
+    // the object's acceleration under the command held when the law reads
+    // it. Bilateral, lag-free viscous mount (coordinates from equilibrium,
+    // so gravity and preload cancel): M2·a2 = −C2·s − β_held·ṡ, by hand.
+    let (_, tr) = run(&switching_run("add"), 0);
+    let mut held = 0.0; // the command before the first sample
+    let (mut on, mut off) = (0, 0);
+    for k in 0..tr.t.len() {
+        let s = tr.z2[k] - tr.z1[k];
+        let ds = tr.v2[k] - tr.v1[k];
+        // The hand formula against the recorded a2 under cmd[k]. Measured:
+        // 4e-15 of the acceleration scale; bound 1e-13.
+        let a2_now = (-C2 * s - tr.cmd[k] * ds) / M2;
+        let scale = (C2 * s.abs() + BETA_MAX * ds.abs()) / M2;
+        assert!(
+            (tr.a2[k] - a2_now).abs() <= 1e-13 * scale.max(1e-30),
+            "k = {k}"
+        );
+        let a2 = (-C2 * s - held * ds) / M2;
+        let p = a2 * ds;
+        // Skip the sign's rounding band.
+        if p.abs() > 1e-9 * scale * ds.abs() {
+            let want = if p > 0.0 { BETA_MAX } else { BETA_MIN };
+            assert_eq!(tr.cmd[k], want, "k = {k}: a2·ṡ = {p}");
+            if p > 0.0 {
+                on += 1
+            } else {
+                off += 1
+            }
+        }
+        held = tr.cmd[k];
+    }
+    // Both branches are exercised.
+    assert!(on > 100 && off > 100, "on {on}, off {off}");
+}
+
+#[test]
+fn pdd_is_its_clipped_formula_on_the_recorded_trace() {
+    // PDD: beta2 = clip(−k·s·ṡ / max(ṡ², ε²), 200, 2e4), never negative,
+    // k = C2 (the default) or the given k_pdd, ε = 1e-6 m/s, on the state
+    // the law reads (every step, no delay: the trace's own row).
+    let eps = 1e-6;
+    for k_pdd in [None, Some(5e4)] {
+        let p = switching_run("pdd");
+        let p = match k_pdd {
+            Some(k) => p.with("controller.k_pdd", k),
+            None => p,
+        };
+        let kk = k_pdd.unwrap_or(C2);
+        let (_, tr) = run(&p, 0);
+        let mut inside = 0;
+        for k in 0..tr.t.len() {
+            let s = tr.z2[k] - tr.z1[k];
+            let ds = tr.v2[k] - tr.v1[k];
+            let c = (-kk * s * ds / (ds * ds).max(eps * eps)).max(0.0);
+            let want = c.clamp(BETA_MIN, BETA_MAX);
+            if want > BETA_MIN && want < BETA_MAX {
+                inside += 1;
+            }
+            // Measured: 0 (the same operations); the bound is one rounding.
+            assert!(
+                (tr.cmd[k] - want).abs() <= 4e-16 * want,
+                "k_pdd {kk}, k = {k}: {} vs {want}",
+                tr.cmd[k]
+            );
+        }
+        assert!(inside > 50, "the unclipped branch is exercised: {inside}");
+    }
+}
+
+#[test]
+fn max_energy_on_bouc_wen_switches_by_force_times_stroke_rate() {
+    // v = v_max·H(f·ṡ) with H(0) = 1 and "off" 0 V. The Bouc–Wen force
+    // depends on its state only (the command drives u̇), so the recorded
+    // force is the one the law read. Step 0 is skipped: the damper's state
+    // is set at rest after the first sample.
+    let p = switching_run("max-energy").with_opt("damper.model", "bouc-wen");
+    let (_, tr) = run(&p, 0);
+    let v_max = 2.25; // the spencer1997 preset's
+    let (mut on, mut off) = (0, 0);
+    for k in 1..tr.t.len() {
+        let ds = tr.v2[k] - tr.v1[k];
+        let want = if tr.damper_force[k] * ds >= 0.0 {
+            on += 1;
+            v_max
+        } else {
+            off += 1;
+            0.0
+        };
+        assert_eq!(tr.cmd[k], want, "k = {k}");
+    }
+    // The hysteresis and stiffness make the force active part of the time.
+    assert!(on > 100 && off > 10, "on {on}, off {off}");
+}
+
+#[test]
+fn max_energy_on_a_viscous_damper_is_passive_at_beta_max_bit_for_bit() {
+    // f·ṡ = β·ṡ² ≥ 0 always: the law holds beta_max. Whatever the lag,
+    // noise, rate and contact, through simulate and through the lanes.
+    for (tau, noise, contact) in [(0.0, 0.0, "bilateral"), (0.004, 1e-3, "unilateral")] {
+        let me = switching_run("max-energy")
+            .with("damper.tau", tau)
+            .with("controller.sensor_noise_rms", noise)
+            .with("controller.rate_hz", 2000.0)
+            .with_opt("plant.contact", contact)
+            .with("plant.gravity", 0.5);
+        let passive = me
+            .clone()
+            .with_opt("controller.law", "passive")
+            .with("controller.command", BETA_MAX);
+        let a = simulate(&me, 3, 1).unwrap();
+        let b = simulate(&passive, 3, 1).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.metrics), bits(&b.metrics), "tau {tau}");
+        let (ta, tb) = (a.trace.unwrap(), b.trace.unwrap());
+        assert_eq!(bits(&ta.z2), bits(&tb.z2));
+        assert_eq!(bits(&ta.cmd), bits(&tb.cmd));
+        let seeds = [3, 4, 5];
+        let la = run_batch(&me, &[], &seeds).unwrap();
+        let lb = run_batch(&passive, &[], &seeds).unwrap();
+        for c in 0..N_METRICS {
+            assert_eq!(bits(&la.metrics[c]), bits(&lb.metrics[c]), "metric {c}");
+        }
+    }
+}

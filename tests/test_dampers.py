@@ -14,6 +14,8 @@ import mrsweep
 import numpy as np
 import pytest
 from mrsweep import _core
+from mrsweep.config import load_config, schema
+from mrsweep.errors import ConfigError, UnknownKeyError
 
 PLANT = {
     "run.t_end": 0.5,
@@ -39,7 +41,10 @@ DAMPERS = {
 #: Native command scale of each model (N·s/m, A, V).
 SCALE = {"viscous": 1e4, "bingham": 1.0, "bouc-wen": 1.0}
 #: The laws of README §Config; the core must accept every one.
-LAWS = ["passive", "pid", "skyhook", "groundhook", "hybrid"]
+LAWS = ["passive", "pid", "skyhook", "groundhook", "hybrid", "max-energy", "add", "pdd"]
+#: Laws that command a coefficient (viscous dampers only).
+VISCOUS_ONLY = {"pdd"}
+MAX_ENERGY_HOLDS = {("max-energy", "viscous"), ("max-energy", "bingham")}
 
 
 def gains(law: str, model: str) -> dict[str, float]:
@@ -48,6 +53,8 @@ def gains(law: str, model: str) -> dict[str, float]:
         return {"controller.command": 0.5 * s}
     if law == "pid":
         return {"controller.kp": 2e3 * s, "controller.kd": 50.0 * s, "controller.bias": 0.5 * s}
+    if law in ("max-energy", "add", "pdd"):
+        return {}
     return {"controller.c_sky": 5e3, "controller.c_ground": 5e3}
 
 
@@ -69,6 +76,38 @@ def test_the_core_accepts_every_law_and_refuses_others():
         assert m["status"] == "ok", law
     with pytest.raises(ValueError, match=r"^controller\.law: "):
         run("viscous", "lqr", run__t_end=0.01)
+    for law in VISCOUS_ONLY:
+        with pytest.raises(ValueError, match=r"^controller\.law: .*viscous"):
+            run("bingham", law, run__t_end=0.01)
+
+
+def test_the_switching_laws_keys_come_from_the_schema(tmp_path):
+    # k_pdd is PDD's (>= 0, unit N/m); a near-miss is refused with it.
+    k = schema.key("controller", "k_pdd")
+    assert k.only == ("pdd",) and k.unit == "N/m"
+    with pytest.raises(UnknownKeyError) as info:
+        run("viscous", "pdd", run__t_end=0.01, controller__k_pd=1.0)
+    assert info.value.suggestion == "controller.k_pdd"
+    with pytest.raises(ValueError, match=r"^controller\.k_pdd: "):
+        run("viscous", "pdd", run__t_end=0.01, controller__k_pdd=-1.0)
+    # An idealised viscous range has no beta_max to switch to.
+    for law in ("max-energy", "add"):
+        with pytest.raises(ValueError, match=r"^damper\.beta_max: .*finite"):
+            run("viscous", law, run__t_end=0.01, damper__beta_max=math.inf)
+    # Through a config file: the error names the key, and a key of another
+    # law is accepted and ignored (README §Config), so one base serves cases.
+    path = tmp_path / "pdd.toml"
+    path.write_text(
+        "[run]\nt_end = 0.01\ndt = 1e-4\n"
+        "[plant]\nm1 = 50.0\nm2 = 500.0\nc1 = 2e6\nc2 = 2e5\n"
+        "[damper]\nbeta_min = 200.0\nbeta_max = 2e4\n"
+        '[controller]\nlaw = "pdd"\nk_pdd = -3.0\nc_sky = 1.0\n'
+        '[disturbance]\nkind = "harmonic"\namplitude = 1e-3\nfreq_hz = 5.0\n'
+    )
+    with pytest.raises(ConfigError, match=r"^controller\.k_pdd: "):
+        load_config(path)
+    path.write_text(path.read_text().replace("k_pdd = -3.0", "k_pdd = 3e4"))
+    load_config(path)
 
 
 def test_bingham_with_zero_yield_is_the_viscous_damper():
@@ -86,7 +125,7 @@ def test_bingham_with_zero_yield_is_the_viscous_damper():
 
 @pytest.mark.parametrize("model", list(DAMPERS))
 def test_every_law_drives_every_model_within_its_native_range(model):
-    laws = LAWS
+    laws = [law for law in LAWS if model == "viscous" or law not in VISCOUS_ONLY]
     lo, hi = {"viscous": (200.0, 2e4), "bingham": (0.0, 2.0), "bouc-wen": (0.0, 2.25)}[model]
     for law in laws:
         for variant in ("continuous", "on-off"):
@@ -95,7 +134,9 @@ def test_every_law_drives_every_model_within_its_native_range(model):
             assert m["status"] == "ok", tag
             cmd = np.asarray(tr["cmd"])
             assert np.all((cmd >= lo) & (cmd <= hi)), tag
-            if law != "passive":
+            # Maximum energy dissipation holds the maximum on the viscous and
+            # Bingham dampers: their force always has the stroke rate's sign.
+            if law != "passive" and (law, model) not in MAX_ENERGY_HOLDS:
                 assert cmd.max() > cmd.min(), f"{tag}: the command never moves"
             assert np.all(np.isfinite(tr["f2"])), tag
 

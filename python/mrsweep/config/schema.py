@@ -274,7 +274,8 @@ def measure_unit(options: Mapping[str, str]) -> str:
     law = options.get("controller.law", "passive")
     if law == "pid":
         return MEASURE_UNITS.get(options.get("controller.measure", "z2"), "")
-    if law in key("controller", "variant").only:  # the semi-active laws: v1, v2
+    # The semi-active and switching laws: v1, v2.
+    if law in key("controller", "variant").only or law in ("max-energy", "add", "pdd"):
         return MEASURE_UNITS["semi-active"]
     return ""
 
