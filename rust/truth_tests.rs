@@ -1036,13 +1036,10 @@ fn add_switches_by_a2_times_stroke_rate_on_the_recorded_trace() {
         let s = tr.z2[k] - tr.z1[k];
         let ds = tr.v2[k] - tr.v1[k];
         // The hand formula against the recorded a2 under cmd[k]. Measured:
-        // 4e-15 of the acceleration scale; bound 1e-13.
+        // 0 (856 steps on, 2144 off); the bound is one rounding of the scale.
         let a2_now = (-C2 * s - tr.cmd[k] * ds) / M2;
         let scale = (C2 * s.abs() + BETA_MAX * ds.abs()) / M2;
-        assert!(
-            (tr.a2[k] - a2_now).abs() <= 1e-13 * scale.max(1e-30),
-            "k = {k}"
-        );
+        assert!((tr.a2[k] - a2_now).abs() <= 4e-16 * scale, "k = {k}");
         let a2 = (-C2 * s - held * ds) / M2;
         let p = a2 * ds;
         // Skip the sign's rounding band.
