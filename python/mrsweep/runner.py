@@ -120,16 +120,21 @@ def _watch_parent(parent: int) -> None:
     to the whole process group; the sweep handles it, so the worker ignores it."""
     if os.getpid() == parent or _watching:
         return
-    if os.getppid() != parent:  # gone while this worker was still starting up
-        os._exit(1)
-    _watching.append(parent)
     import signal
     import threading
 
-    _die_with_parent()
+    while True:  # first of all: a Ctrl-C may reach the group while this worker starts
+        try:
+            with contextlib.suppress(ValueError):  # not this process's main thread (Dask)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+            break
+        except KeyboardInterrupt:  # it landed here; once ignored, a pending one is dropped
+            continue
+    if os.getppid() != parent:  # gone while this worker was still starting up
+        os._exit(1)
+    _watching.append(parent)
 
-    with contextlib.suppress(ValueError):  # not this process's main thread (Dask)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
 
     def watch() -> None:
         while os.getppid() == parent:
