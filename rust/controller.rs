@@ -816,6 +816,17 @@ mod tests {
         Damper::viscous(200.0, 2e4, 0.0)
     }
 
+    /// A Bingham damper with a 0–2 A range.
+    fn bingham() -> Damper {
+        let model = crate::damper::DamperModel::Bingham {
+            c0: 100.0,
+            fy0: 10.0,
+            fy_gain: 500.0,
+            v_eps: 1e-3,
+        };
+        Damper::new(model, 0.0, 2.0, 0.0, 0.0)
+    }
+
     fn base(law: &str) -> Params {
         Params::new().with_opt("controller.law", law)
     }
@@ -953,19 +964,7 @@ mod tests {
 
     #[test]
     fn native_command_mapping() {
-        use crate::damper::DamperModel;
-        let bingham = Damper::new(
-            DamperModel::Bingham {
-                c0: 100.0,
-                fy0: 10.0,
-                fy_gain: 500.0,
-                v_eps: 1e-3,
-            },
-            0.0,
-            2.0,
-            0.0,
-            0.0,
-        );
+        let bingham = bingham();
         let p = base("skyhook").with("controller.c_sky", 1000.0);
         // c = 1000·0.2/0.4 = 500 → half of c_sky → 1 A.
         assert!((one(&p, &bingham, meas(-0.2, 0.2)) - 1.0).abs() < 1e-12);
@@ -1014,18 +1013,7 @@ mod tests {
             let e = Controller::from_params(&base(law), &ideal, 1e-4, 0).unwrap_err();
             assert_eq!(e.key(), "damper.beta_max", "{law}");
         }
-        let bingham = Damper::new(
-            DamperModel::Bingham {
-                c0: 100.0,
-                fy0: 10.0,
-                fy_gain: 500.0,
-                v_eps: 1e-3,
-            },
-            0.0,
-            2.0,
-            0.0,
-            0.0,
-        );
+        let bingham = bingham();
         let pdd = base("pdd").with("plant.c2", 2e5);
         let e = Controller::from_params(&pdd, &bingham, 1e-4, 0).unwrap_err();
         assert_eq!(e.key(), "controller.law");

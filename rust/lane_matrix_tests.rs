@@ -331,10 +331,9 @@ fn batch_bits(out: &BatchOutput) -> Vec<Vec<u64>> {
         .collect()
 }
 
-#[test]
-fn batch_equals_simulate_on_every_case_and_isa() {
-    let cases = cases();
-    for (name, p) in &cases {
+/// Every case's lane results equal its width-1 results, under each ISA variant.
+fn assert_batch_equals_simulate(cases: &[(String, Params)]) {
+    for (name, p) in cases {
         let want = simulate_case(p);
         for isa in [0, 1, 2] {
             crate::lanes::set_isa_cap(isa);
@@ -346,19 +345,16 @@ fn batch_equals_simulate_on_every_case_and_isa() {
 }
 
 #[test]
+fn batch_equals_simulate_on_every_case_and_isa() {
+    assert_batch_equals_simulate(&cases());
+}
+
+#[test]
 fn switching_laws_batch_equals_simulate_on_every_case_and_isa() {
     let cases = cases_of(&SWITCHING_LAWS);
     // Three laws on four dampers, three PDD cases on the two viscous ones.
     assert_eq!(cases.len(), (3 * 4 + 3 * 2) * 16);
-    for (name, p) in &cases {
-        let want = simulate_case(p);
-        for isa in [0, 1, 2] {
-            crate::lanes::set_isa_cap(isa);
-            let got = batch_bits(&batch_case(p, true));
-            assert_eq!(got, want, "{name}, isa level {isa}");
-        }
-        crate::lanes::set_isa_cap(u8::MAX);
-    }
+    assert_batch_equals_simulate(&cases);
 }
 
 #[test]

@@ -113,6 +113,23 @@ def wait_for_parts(proc: subprocess.Popen, out: Path, n: int, timeout: float = 6
         time.sleep(0.01)
 
 
+def interrupted_run(cfg: Path, out: Path, n_parts: int, sig: int) -> tuple[int, str]:
+    """``mrsweep run -j 1`` in its own process, sent ``sig`` once ``n_parts``
+    parts exist: its exit code and standard error."""
+    proc = subprocess.Popen(
+        mrsweep_cmd("run", cfg, "-o", out, "-j", "1", "--no-progress"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    wait_for_parts(proc, out, n_parts)
+    proc.send_signal(sig)
+    rc = proc.wait(timeout=60)
+    err = proc.stderr.read()
+    proc.stderr.close()
+    return rc, err
+
+
 def children(pid: int) -> list[int]:
     """Live processes whose parent is ``pid``."""
     out = []
@@ -224,17 +241,8 @@ def test_a_foreign_part_is_refused_by_readers_and_recomputed_on_resume(tmp_path,
 def test_a_partial_run_is_refused_unless_asked_for(tmp_path, reference):
     cfg, ref = reference
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        mrsweep_cmd("run", cfg, "-o", out, "-j", "1", "--no-progress"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    wait_for_parts(proc, out, 3)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 130
-    err = proc.stderr.read()
-    proc.stderr.close()
+    rc, err = interrupted_run(cfg, out, 3, signal.SIGINT)
+    assert rc == 130
     assert "mrsweep: interrupted; " in err and "--resume" in err
     m = manifest(out)
     assert m["status"] == "interrupted"
@@ -341,17 +349,9 @@ def test_sigterm_with_loky_keeps_chunks_and_stops_the_workers(tmp_path, referenc
 def test_sighup_is_an_interruption_too(tmp_path, reference):
     cfg, ref = reference
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        mrsweep_cmd("run", cfg, "-o", out, "-j", "1", "--no-progress"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    wait_for_parts(proc, out, 2)
-    proc.send_signal(signal.SIGHUP)
-    assert proc.wait(timeout=60) == 129
-    assert "interrupted by SIGHUP; " in proc.stderr.read()
-    proc.stderr.close()
+    rc, err = interrupted_run(cfg, out, 2, signal.SIGHUP)
+    assert rc == 129
+    assert "interrupted by SIGHUP; " in err
     assert manifest(out)["status"] == "interrupted"
     assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
