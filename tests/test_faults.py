@@ -406,6 +406,54 @@ def test_double_ctrl_c_is_quiet(tmp_path, reference, backend):
     same_table(out, ref)
 
 
+def handlers_installed(pid: int) -> bool:
+    """The command has installed its own stop handlers (SIGTERM caught: Python
+    catches only SIGINT by default)."""
+    with open(f"/proc/{pid}/status") as f:
+        caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt"))
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+def test_the_command_installs_its_handlers_before_the_heavy_imports():
+    # What loads before main() installs the stop handlers is the window in which
+    # a Ctrl-C still gives Python's own traceback: the standard library only.
+    code = (
+        "import sys, mrsweep.cli; "
+        "print(sorted(m for m in ('numpy', 'pyarrow', 'pandas', 'joblib', 'mrsweep._core',"
+        " 'mrsweep.runner', 'mrsweep.config') if m in sys.modules))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert p.stdout.strip() == "[]", p.stdout
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc")
+@pytest.mark.parametrize("delay", [0.0, 0.02, 0.05, 0.1, 0.2])
+def test_ctrl_c_while_the_command_starts_is_quiet(tmp_path, reference, delay):
+    # From the moment its handlers exist, numpy, pyarrow, the core and the
+    # config are still loading: a Ctrl-C then is an interruption, not a traceback.
+    cfg, _ = reference
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        mrsweep_cmd("run", cfg, "-o", out, "-j", "2", "--backend", "loky", "--no-progress"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 30
+    while not handlers_installed(proc.pid):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.001)
+    time.sleep(delay)
+    os.killpg(proc.pid, signal.SIGINT)
+    rc = proc.wait(timeout=60)
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert rc == 130, err
+    assert "Traceback" not in err, err
+    assert "mrsweep: interrupted" in err and len(error_lines(err)) <= 2, err
+
+
 # ---------------------------------------------------------------- OS errors
 
 

@@ -32,8 +32,9 @@ def interrupted_code(exc: BaseException) -> int:
     return 128 + int(getattr(exc, "signum", signal.SIGINT))
 
 
-#: Sub-commands implemented in other modules: ``mrsweep.<name>.main(args)``.
-DELEGATED = ("report", "tune", "frf", "sensitivity")
+#: Sub-commands implemented in other modules, ``mrsweep.<module>.main(args)``:
+#: command -> module.
+DELEGATED = {"report": "report", "tune": "tune", "frf": "frf", "sensitivity": "sobol"}
 #: The commands in the order the README and ``--help`` list them.
 COMMAND_ORDER = (
     "run",
@@ -293,7 +294,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
 
     if command in DELEGATED:
-        mod = importlib.import_module(f"mrsweep.{command}")
+        mod = importlib.import_module(f"mrsweep.{DELEGATED[command]}")
         hook = getattr(mod, "add_arguments", None)
         if callable(hook):
             hook({"report": rep, "tune": t, "frf": f, "sensitivity": sa}[command])
@@ -530,7 +531,7 @@ def plot_trace(frame: Any, path: Path, title: str = "", command_unit: str = "") 
 
 
 def cmd_delegated(args: argparse.Namespace) -> int:
-    mod = importlib.import_module(f"mrsweep.{args.command}")
+    mod = importlib.import_module(f"mrsweep.{DELEGATED[args.command]}")
     code = mod.main(args)
     return EXIT_OK if code is None else int(code)
 

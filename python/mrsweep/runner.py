@@ -230,6 +230,13 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         with joblib.parallel_config(
             backend="loky", initializer=_watch_parent, initargs=(os.getpid(),)
         ):
+            # The workers are spawned with Ctrl-C blocked (see
+            # _terminal_signals_blocked): one still importing joblib when a
+            # Ctrl-C reaches the group would otherwise print a traceback. The
+            # sweep's Parallel reuses this executor and its workers.
+            _start_resource_trackers()
+            with _terminal_signals_blocked():
+                joblib.Parallel(n_jobs=jobs)(joblib.delayed(os.getpid)() for _ in range(1))
             yield make(jobs, None)
         return
     from dask.distributed import Client, LocalCluster  # checked importable by sweep()
@@ -238,6 +245,7 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
     if scheduler:
         client = Client(scheduler)
     else:
+        _start_resource_trackers()
         with _terminal_signals_blocked():
             cluster = LocalCluster(
                 n_workers=max(1, min(jobs, n_tasks)),
@@ -289,6 +297,20 @@ def _ignore_terminal_signals() -> None:
         if hasattr(signal, name):
             with contextlib.suppress(ValueError, OSError):
                 signal.signal(getattr(signal, name), signal.SIG_IGN)
+
+
+def _start_resource_trackers() -> None:
+    """Start multiprocessing's and loky's resource trackers now: each unblocks
+    SIGINT in the calling thread once it has spawned its process, which would
+    undo _terminal_signals_blocked if it started inside it."""
+    import multiprocessing.resource_tracker as mp_tracker
+
+    from joblib.externals.loky.backend import resource_tracker as loky_tracker
+
+    with contextlib.suppress(Exception):
+        mp_tracker.ensure_running()
+    with contextlib.suppress(Exception):
+        loky_tracker.ensure_running()
 
 
 @contextlib.contextmanager
