@@ -21,7 +21,11 @@ REFERENCE = {
     "disturbance.amplitude": 1e-3,
     "disturbance.freq_hz": 15.0,
 }
-OPTIONS = {"disturbance.kind": "harmonic", "controller.law": "passive", "plant.contact": "unilateral"}
+OPTIONS = {
+    "disturbance.kind": "harmonic",
+    "controller.law": "passive",
+    "plant.contact": "unilateral",
+}
 
 
 def core_run(options=None, seed=0, every=0, **params):

@@ -193,7 +193,13 @@ MALFORMED = [
         "range",
     ),
     # The core's rule for n (1 <= n <= 64), which the config used to state as ">= 1".
-    ("bouc-wen n < 1", valid, _set("damper", {"model": "bouc-wen", "n": 0.5}), "damper.n", "in [1, 64]"),
+    (
+        "bouc-wen n < 1",
+        valid,
+        _set("damper", {"model": "bouc-wen", "n": 0.5}),
+        "damper.n",
+        "in [1, 64]",
+    ),
     ("duplicate case", with_cases, _set("case.1.name", "passive"), "case[1].name", "duplicate"),
     (
         "case without name",
@@ -233,17 +239,65 @@ MALFORMED = [
         "case.pid.controller.kpp",
         "did you mean case.pid.controller.kp?",
     ),
-    ("chirp phase word", valid, _set("disturbance", {
-        "kind": "chirp", "amplitude": 1e-3, "f_start": 0.0, "f_end": 5.0, "phase": "often",
-    }), "disturbance.phase", '"random"'),
-    ("chirp f_end < 0", valid, _set("disturbance", {
-        "kind": "chirp", "amplitude": 1e-3, "f_start": 0.0, "f_end": -5.0,
-    }), "disturbance.f_end", ">= 0"),
-    ("shock amplitude < 0", valid, _set("disturbance", {
-        "kind": "shock", "amplitude": -1e-3, "duration": 0.1,
-    }), "disturbance.amplitude", ">= 0"),
-    ("bouc-wen c0a < 0", valid, _set("damper", {"model": "bouc-wen", "c0a": -1.0}), "damper.c0a", ">= 0"),
-    ("bouc-wen n > 64", valid, _set("damper", {"model": "bouc-wen", "n": 65.0}), "damper.n", "in [1, 64]"),
+    (
+        "chirp phase word",
+        valid,
+        _set(
+            "disturbance",
+            {
+                "kind": "chirp",
+                "amplitude": 1e-3,
+                "f_start": 0.0,
+                "f_end": 5.0,
+                "phase": "often",
+            },
+        ),
+        "disturbance.phase",
+        '"random"',
+    ),
+    (
+        "chirp f_end < 0",
+        valid,
+        _set(
+            "disturbance",
+            {
+                "kind": "chirp",
+                "amplitude": 1e-3,
+                "f_start": 0.0,
+                "f_end": -5.0,
+            },
+        ),
+        "disturbance.f_end",
+        ">= 0",
+    ),
+    (
+        "shock amplitude < 0",
+        valid,
+        _set(
+            "disturbance",
+            {
+                "kind": "shock",
+                "amplitude": -1e-3,
+                "duration": 0.1,
+            },
+        ),
+        "disturbance.amplitude",
+        ">= 0",
+    ),
+    (
+        "bouc-wen c0a < 0",
+        valid,
+        _set("damper", {"model": "bouc-wen", "c0a": -1.0}),
+        "damper.c0a",
+        ">= 0",
+    ),
+    (
+        "bouc-wen n > 64",
+        valid,
+        _set("damper", {"model": "bouc-wen", "n": 65.0}),
+        "damper.n",
+        "in [1, 64]",
+    ),
     (
         "v_ref is bouc-wen's",
         valid,
@@ -261,10 +315,13 @@ MALFORMED = [
     (
         "harmonic typo",
         valid,
-        _set("disturbance", {
-            "kind": "multi-harmonic",
-            "harmonics": [{"amplitude": 0.01, "freq_hz": 2.0, "phse": 1.0}],
-        }),
+        _set(
+            "disturbance",
+            {
+                "kind": "multi-harmonic",
+                "harmonics": [{"amplitude": 0.01, "freq_hz": 2.0, "phse": 1.0}],
+            },
+        ),
         "disturbance.harmonics.0.phse",
         "did you mean disturbance.harmonics.0.phase?",
     ),
@@ -273,10 +330,20 @@ MALFORMED = [
 
 #: Values the core always accepted and the config used to refuse.
 NOW_VALID = [
-    ("harmonic phase random", {"kind": "harmonic", "amplitude": 0.01, "freq_hz": 2.0, "phase": "random"}),
-    ("chirp phase random", {
-        "kind": "chirp", "amplitude": 1e-3, "f_start": 1.0, "f_end": 5.0, "phase": "random",
-    }),
+    (
+        "harmonic phase random",
+        {"kind": "harmonic", "amplitude": 0.01, "freq_hz": 2.0, "phase": "random"},
+    ),
+    (
+        "chirp phase random",
+        {
+            "kind": "chirp",
+            "amplitude": 1e-3,
+            "f_start": 1.0,
+            "f_end": 5.0,
+            "phase": "random",
+        },
+    ),
     ("chirp from 0 Hz", {"kind": "chirp", "amplitude": 1e-3, "f_start": 0.0, "f_end": 5.0}),
     ("chirp down to 0 Hz", {"kind": "chirp", "amplitude": 1e-3, "f_start": 5.0, "f_end": 0.0}),
 ]

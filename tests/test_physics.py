@@ -16,8 +16,10 @@ def analytic_transmissibility(f_hz, m1, m2, c1, c2, b1, b2):
     w = 2 * np.pi * f_hz
     jw = 1j * w
     a = np.array(
-        [[-w**2 * m1 + jw * (b1 + b2) + c1 + c2, -(jw * b2 + c2)],
-         [-(jw * b2 + c2), -w**2 * m2 + jw * b2 + c2]]
+        [
+            [-(w**2) * m1 + jw * (b1 + b2) + c1 + c2, -(jw * b2 + c2)],
+            [-(jw * b2 + c2), -(w**2) * m2 + jw * b2 + c2],
+        ]
     )
     rhs = np.array([c1 + jw * b1, 0.0])
     z = np.linalg.solve(a, rhs)
@@ -40,8 +42,11 @@ def test_bilateral_steady_state_matches_analytic_frequency_response(f_hz):
     # Frequencies span both resonances (≈3.1 Hz and ≈33 Hz); the metric
     # window [5 s, 10 s] holds a whole number of periods at each.
     m, _ = core_run(
-        {"plant.contact": "bilateral"}, run__t_end=10.0, run__t_start_metrics=5.0,
-        disturbance__freq_hz=f_hz, disturbance__amplitude=1e-3,
+        {"plant.contact": "bilateral"},
+        run__t_end=10.0,
+        run__t_start_metrics=5.0,
+        disturbance__freq_hz=f_hz,
+        disturbance__amplitude=1e-3,
     )
     want = analytic_transmissibility(f_hz, 50, 500, 2e6, 2e5, 2e3, 2000.0)
     assert m["status"] == "ok"
@@ -64,8 +69,16 @@ def reference_metrics(t_end, dt, amplitude, f_hz, beta2):
 
     n = round(t_end / dt)
     t_eval = np.arange(1, n + 1) * dt
-    sol = solve_ivp(rhs, (0, t_end), [0, 0, 0, 0], method="DOP853", rtol=1e-11, atol=1e-14,
-                    t_eval=t_eval, max_step=2e-3)
+    sol = solve_ivp(
+        rhs,
+        (0, t_end),
+        [0, 0, 0, 0],
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-14,
+        t_eval=t_eval,
+        max_step=2e-3,
+    )
     assert sol.success
     z1, v1, z2, v2 = sol.y
     return {
@@ -75,7 +88,9 @@ def reference_metrics(t_end, dt, amplitude, f_hz, beta2):
         "v2_rms": np.sqrt(np.mean(v2**2)),
         "stroke2_peak": np.abs(z2 - z1).max(),
         "energy_dissipated": np.sum(np.where(z2 - z1 <= d2, beta2 * (v2 - v1) ** 2, 0.0)) * dt,
-        "contact_loss_fraction": np.mean((z1 - amplitude * np.sin(w * t_eval) > d1) | (z2 - z1 > d2)),
+        "contact_loss_fraction": np.mean(
+            (z1 - amplitude * np.sin(w * t_eval) > d1) | (z2 - z1 > d2)
+        ),
     }
 
 
@@ -83,7 +98,9 @@ def test_unilateral_contact_loss_matches_scipy_dop853():
     # 1.5 cm at the object's resonance: m2 leaves its mount every cycle.
     t_end, dt, amp, f = 2.0, 1e-5, 0.015, 3.0
     want = reference_metrics(t_end, dt, amp, f, 2000.0)
-    got, _ = core_run(run__t_end=t_end, run__dt=dt, disturbance__amplitude=amp, disturbance__freq_hz=f)
+    got, _ = core_run(
+        run__t_end=t_end, run__dt=dt, disturbance__amplitude=amp, disturbance__freq_hz=f
+    )
     assert want["contact_loss_fraction"] > 0.05, "scenario must lose contact"
     # 10x the measured relative error of each metric (measured in the comment);
     # the contact-loss fraction agrees exactly (measured 0), allowed one sample.
@@ -121,9 +138,16 @@ def energy(tr, m1=50.0, m2=500.0, c1=2e6, c2=2e5):
 @pytest.mark.parametrize("equations", ["newton", "as-printed"])
 def test_undamped_free_vibration_energy(equations):
     _, tr = core_run(
-        {"plant.contact": "bilateral", "plant.equations": equations}, every=1,
-        run__t_end=5.0, run__dt=5e-5, plant__beta1=0, damper__beta_min=0, controller__command=0,
-        disturbance__amplitude=0, run__initial_state__z1=1e-3, run__initial_state__z2=-2e-3,
+        {"plant.contact": "bilateral", "plant.equations": equations},
+        every=1,
+        run__t_end=5.0,
+        run__dt=5e-5,
+        plant__beta1=0,
+        damper__beta_min=0,
+        controller__command=0,
+        disturbance__amplitude=0,
+        run__initial_state__z1=1e-3,
+        run__initial_state__z2=-2e-3,
         run__initial_state__v2=0.05,
     )
     e = energy(tr)
@@ -146,10 +170,15 @@ def test_heavily_preloaded_unilateral_equals_bilateral_exactly():
 @pytest.mark.parametrize("anti_windup", ["clamping", "back-calculation", "none"])
 def test_pid_command_never_leaves_the_damper_range(anti_windup):
     m, tr = core_run(
-        {"controller.law": "pid", "controller.anti_windup": anti_windup}, every=1,
-        controller__kp=5e7, controller__ki=1e6, controller__kd=1e6, controller__bias=1000,
+        {"controller.law": "pid", "controller.anti_windup": anti_windup},
+        every=1,
+        controller__kp=5e7,
+        controller__ki=1e6,
+        controller__kd=1e6,
+        controller__bias=1000,
         controller__kb=1e-3,
-        disturbance__amplitude=5e-3, disturbance__freq_hz=3.0,
+        disturbance__amplitude=5e-3,
+        disturbance__freq_hz=3.0,
     )
     assert tr["cmd"].min() >= 200.0 and tr["cmd"].max() <= 2e4
     assert 0 < m["saturation_fraction"] < 1
@@ -161,8 +190,12 @@ def test_pid_anti_windup_none_recovers_later_than_clamping():
     stuck = {}
     for mode in ["clamping", "none"]:
         _, tr = core_run(
-            {"controller.law": "pid", "controller.anti_windup": mode}, every=1, run__t_end=4.0,
-            controller__ki=2e6, controller__bias=1000, disturbance__amplitude=5e-3,
+            {"controller.law": "pid", "controller.anti_windup": mode},
+            every=1,
+            run__t_end=4.0,
+            controller__ki=2e6,
+            controller__bias=1000,
+            disturbance__amplitude=5e-3,
             disturbance__freq_hz=0.5,
         )
         at_limit = (tr["cmd"] >= 2e4) | (tr["cmd"] <= 200)
@@ -172,8 +205,13 @@ def test_pid_anti_windup_none_recovers_later_than_clamping():
 
 def test_band_limited_noise_statistics_and_seeds():
     opts = {"disturbance.kind": "band-limited-noise"}
-    params = {"run__t_end": 100.0, "run__dt": 1e-3, "disturbance__rms": 1e-3,
-              "disturbance__f_lo": 5.0, "disturbance__f_hi": 20.0}
+    params = {
+        "run__t_end": 100.0,
+        "run__dt": 1e-3,
+        "disturbance__rms": 1e-3,
+        "disturbance__f_lo": 5.0,
+        "disturbance__f_hi": 20.0,
+    }
     m, tr = core_run(opts, seed=11, every=1, **params)
     assert m["z0_rms"] == pytest.approx(1e-3, rel=0.02)  # measured 3.3e-3 (finite window)
     z0 = tr["z0"] - tr["z0"].mean()
@@ -194,19 +232,23 @@ def test_diverging_run_is_marked_not_raised():
     assert np.isnan(m["z2_rms"])
 
 
-
-
 def test_every_metric_is_its_definition_on_the_recorded_trace():
     # A PID run that saturates at both ends of [200, 2e4] and lifts m2 off:
     # each metric recomputed from README §Metrics on the trace's points
     # t_k = k·dt >= t_start_metrics (k >= 1).
     dt, t_start = 1e-4, 0.3
     m, tr = core_run(
-        {"controller.law": "pid"}, every=1, run__t_end=1.5, run__t_start_metrics=t_start,
-        controller__kp=1e6, controller__kd=1e4, controller__bias=1000,
-        disturbance__amplitude=0.02, disturbance__freq_hz=3.0,
+        {"controller.law": "pid"},
+        every=1,
+        run__t_end=1.5,
+        run__t_start_metrics=t_start,
+        controller__kp=1e6,
+        controller__kd=1e4,
+        controller__bias=1000,
+        disturbance__amplitude=0.02,
+        disturbance__freq_hz=3.0,
     )
-    w = {k: np.asarray(v)[round(t_start / dt):] for k, v in tr.items()}
+    w = {k: np.asarray(v)[round(t_start / dt) :] for k, v in tr.items()}
     d1, d2 = (50.0 + 500.0) * 9.81 / 2e6, 500.0 * 9.81 / 2e5
     stroke, rate = w["z2"] - w["z1"], w["v2"] - w["v1"]
     sat = (w["cmd"] <= 200.0) | (w["cmd"] >= 2e4)
@@ -246,9 +288,15 @@ def test_pid_command_is_the_difference_equation():
 
     h, n, kp, ki, kd, bias = 1e-4, 100.0, 3e7, 1e7, 2e4, 1000.0
     _, tr = core_run(
-        {"controller.law": "pid", "controller.anti_windup": "none"}, every=1, run__t_end=0.5,
-        controller__kp=kp, controller__ki=ki, controller__kd=kd, controller__n=n,
-        controller__bias=bias, disturbance__freq_hz=3.0,
+        {"controller.law": "pid", "controller.anti_windup": "none"},
+        every=1,
+        run__t_end=0.5,
+        controller__kp=kp,
+        controller__ki=ki,
+        controller__kd=kd,
+        controller__n=n,
+        controller__bias=bias,
+        disturbance__freq_hz=3.0,
     )
     e = -np.asarray(tr["z2"])
     integral = np.cumsum(e) * h
@@ -256,6 +304,8 @@ def test_pid_command_is_the_difference_equation():
     f = lfilter([0.0, h * n], [1.0, -(1.0 - h * n)], e)
     u = bias + kp * e + ki * integral + kd * n * (e - f)
     want = np.clip(u, 200.0, 2e4)
-    assert (want == 200.0).any() and (want == 2e4).any() and ((want > 200) & (want < 2e4)).sum() > 100
+    assert (
+        (want == 200.0).any() and (want == 2e4).any() and ((want > 200) & (want < 2e4)).sum() > 100
+    )
     # Measured: at most 3.6e-16 of the range (cumsum and lfilter rounding).
     np.testing.assert_allclose(tr["cmd"], want, rtol=0, atol=2e4 * 3e-15)

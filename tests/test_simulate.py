@@ -14,7 +14,20 @@ CONFIG = {
     "controller": {"law": "pid", "bias": 1000.0, "kp": [0.0, 3e5], "kd": [0.0, 2e3]},
     "disturbance": {"kind": "band-limited-noise", "rms": 2e-3, "f_lo": 2.0, "f_hi": 40.0},
 }
-TRACE_COLUMNS = ["t", "z0", "v0", "z1", "v1", "z2", "v2", "a2", "cmd", "beta2", "damper_force", "f2"]
+TRACE_COLUMNS = [
+    "t",
+    "z0",
+    "v0",
+    "z1",
+    "v1",
+    "z2",
+    "v2",
+    "a2",
+    "cmd",
+    "beta2",
+    "damper_force",
+    "f2",
+]
 
 
 def test_simulate_returns_every_metric_and_the_trace():
@@ -57,8 +70,11 @@ def test_scenario_out_of_range_is_a_config_error(scenario):
 
 
 def test_diverged_scenario_has_a_message():
-    cfg = {**CONFIG, "damper": {"beta_min": -np.inf, "beta_max": np.inf},
-           "controller": {"law": "passive", "command": -1e5}}
+    cfg = {
+        **CONFIG,
+        "damper": {"beta_min": -np.inf, "beta_max": np.inf},
+        "controller": {"law": "passive", "command": -1e5},
+    }
     with pytest.warns(mrsweep.MrsweepWarning):
         res = mrsweep.simulate(cfg, every=0)
     assert res.status == "diverged" and not res.success

@@ -31,7 +31,24 @@ _EXPORTS = {
     "sweep": "mrsweep.runner",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = [
+    "METRIC_NAMES",
+    "Config",
+    "ConfigError",
+    "MrsweepWarning",
+    "OutputError",
+    "SimulationResult",
+    "__version__",
+    "expand",
+    "load_config",
+    "read_results",
+    "sensitivity",
+    "simulate",
+    "sweep",
+]
+
+
+assert sorted(__all__) == sorted(_EXPORTS)
 
 
 def __getattr__(name: str) -> Any:

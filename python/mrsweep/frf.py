@@ -128,9 +128,11 @@ def _least_damping(params: Mapping[str, float], options: Mapping[str, str]) -> f
     """β2 (N·s/m) the damper gives at the least: the settling bound's damping
     (the core's linear part of the damper at its passive command, else at its
     lowest command)."""
-    command = params.get("controller.command") if "command" in specs(
-        "controller", options.get("controller.law", "passive")
-    ) else None
+    command = (
+        params.get("controller.command")
+        if "command" in specs("controller", options.get("controller.law", "passive"))
+        else None
+    )
     props = _core.damper_properties(dict(options), dict(params), command)
     return float(props["linear_damping"])
 

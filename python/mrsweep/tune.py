@@ -208,9 +208,7 @@ def _tuned_keys(case: Any) -> list[str]:
 def tunable(law: str) -> tuple[str, ...]:
     """Numeric controller keys of a law that ``keys=`` may name: the law's
     own number keys in the core's schema."""
-    return tuple(
-        k.name for k in schema.KEYS["controller"] if k.type == "number" and law in k.only
-    )
+    return tuple(k.name for k in schema.KEYS["controller"] if k.type == "number" and law in k.only)
 
 
 def _explicit_keys(case: Any, keys: list[str]) -> list[str]:
