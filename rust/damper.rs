@@ -266,6 +266,12 @@ impl Damper {
                 let beta2 = p.get("damper.beta2")?;
                 Damper::new(model, 0.0, i_max, tau, beta2)
             }
+            "mr-spring" => {
+                // The MR spring (rust/spring.rs) with only the passive
+                // viscous beta2 beside it: a viscous damper held at beta2.
+                let beta2 = p.get("damper.beta2")?;
+                Damper::new(DamperModel::Viscous, beta2, beta2, tau, 0.0)
+            }
             _ => {
                 let bw = BoucWen::from_params(p)?;
                 let beta2 = p.get("damper.beta2")?;
@@ -978,6 +984,7 @@ mod tests {
         let whole = |p: &Params| Mount {
             plant: Plant::from_params(p).unwrap(),
             damper: Damper::from_params(p).unwrap(),
+            spring: None,
         };
         let d = whole(&mount("bouc-wen"));
         let s4 = d.substeps(1e-4).unwrap();

@@ -592,6 +592,27 @@ pub fn fill_unit(freq_hz: f64, t0: f64, step: f64, z: &mut [f64], v: &mut [f64])
 
 impl Disturbance {
     /// Frequency and coefficients when this is a single harmonic.
+    /// The excitation frequency (Hz) at t: a harmonic's frequency, a chirp's
+    /// instantaneous one; None for the other kinds.
+    pub fn frequency_at(&self, t: f64) -> Option<f64> {
+        match self {
+            Disturbance::Harmonic(tone) => Some(tone.freq_hz),
+            &Disturbance::Chirp {
+                f_start,
+                f_end,
+                t_end,
+                ..
+            } => Some(if t <= 0.0 {
+                f_start
+            } else if t < t_end {
+                f_start + (f_end - f_start) / t_end * t
+            } else {
+                f_end
+            }),
+            _ => None,
+        }
+    }
+
     pub fn harmonic_parts(&self) -> Option<(f64, HarmonicCoefficients)> {
         match self {
             Disturbance::Harmonic(tone) => Some((tone.freq_hz, HarmonicCoefficients::of(tone))),

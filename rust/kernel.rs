@@ -20,12 +20,16 @@ use crate::metrics::{Accumulator, Point, Status, N_METRICS};
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
+use crate::state::K_LAG;
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
-/// (and the damper's lag) or 8 (and Bouc–Wen's internal states).
+/// (and the damper's lag) or all (and Bouc–Wen's internal states or the MR
+/// spring's lag).
 pub fn live_states(s: &Scenario) -> usize {
+    let lagged_spring = s.mount.spring.as_ref().is_some_and(|sp| sp.lagged());
     match s.mount.damper.kind() {
         DamperKind::BoucWen(_) => crate::model::STATE_LEN,
+        _ if lagged_spring => crate::model::STATE_LEN,
         _ if s.mount.damper.tau > 0.0 => LAG + 1,
         _ => LAG,
     }
@@ -278,13 +282,14 @@ struct MountStage<'a, R: Real> {
     mid: (R, R),
     end: (R, R),
     cmd: R,
+    kcmd: R,
 }
 
 impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
     #[inline(always)]
     fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
         let (z0, v0) = if end { self.end } else { self.mid };
-        self.mount.eval(x, z0, v0, self.cmd, dx);
+        self.mount.eval(x, z0, v0, self.cmd, self.kcmd, dx);
     }
 }
 
@@ -328,6 +333,8 @@ pub fn run<R: Real, const N: usize>(
     let mut scratch = x;
     let mut pid = PidState::<R>::default();
     let mut cmd = zero;
+    // The MR spring's stiffness command (0 without one).
+    let mut kcmd = zero;
     let mut samples = 0u64;
     let mut next_sample = 0usize;
     let mut acc = Accumulator::<R>::default();
@@ -347,7 +354,7 @@ pub fn run<R: Real, const N: usize>(
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
-            let o = mount.eval(&x, z0, v0, cmd, &mut scratch);
+            let o = mount.eval(&x, z0, v0, cmd, kcmd, &mut scratch);
             (o.a2, o.damper_force)
         } else {
             (zero, zero)
@@ -380,6 +387,20 @@ pub fn run<R: Real, const N: usize>(
                 }
             }
             cmd = law.sample(&mut pid, &seen, noise, noise_v1);
+            if let Some(sp) = &mount.spring {
+                // The tachometer: each lane's excitation frequency now.
+                let f_exc = if sp.any_tuned {
+                    let t = k as f64 * dt;
+                    R::from_fn(|l| {
+                        let s = lane(l);
+                        let spring = s.mount.spring.as_ref().expect("every lane has one");
+                        spring.excitation_hz(&s.disturbance, t)
+                    })
+                } else {
+                    zero
+                };
+                kcmd = sp.sample(&seen, f_exc);
+            }
             samples += 1;
             next_sample = s0.controller.sample_step(samples);
         }
@@ -389,13 +410,16 @@ pub fn run<R: Real, const N: usize>(
             if N > LAG {
                 x[LAG] = cmd;
             }
+            if N > K_LAG {
+                x[K_LAG] = kcmd;
+            }
             if bouc_wen {
                 x[BW_Y] = x[Z2] - x[Z1];
                 x[BW_Z] = zero;
                 x[BW_U] = cmd;
             }
         }
-        let out = mount.eval(&x, z0, v0, cmd, &mut k1);
+        let out = mount.eval(&x, z0, v0, cmd, kcmd, &mut k1);
         if k >= first_metric_step {
             acc.record(&Point {
                 z0,
@@ -434,7 +458,7 @@ pub fn run<R: Real, const N: usize>(
             let jj = j + 2 * s;
             if s > 0 {
                 let (zs, vs) = base.at(jj);
-                mount.eval(&x, zs, vs, cmd, &mut k1);
+                mount.eval(&x, zs, vs, cmd, kcmd, &mut k1);
             }
             let (zm, vm) = base.at(jj + 1);
             let (ze, ve) = base.at(jj + 2);
@@ -444,6 +468,7 @@ pub fn run<R: Real, const N: usize>(
                 mid: (zm, vm),
                 end: (ze, ve),
                 cmd,
+                kcmd,
             };
             rk4_step(&mut x, h, &k1s, &stage);
         }

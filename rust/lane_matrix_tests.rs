@@ -379,3 +379,64 @@ fn block_split_does_not_change_results() {
         }
     }
 }
+
+/// The MR spring (rust/spring.rs), added after the golden file was
+/// recorded: each spring on a few laws, every disturbance and contact,
+/// checked lane against width 1 under every ISA variant.
+const SPRINGS: [&str; 4] = [
+    "mr-spring-passive",
+    "mr-spring-switched-lag",
+    "viscous-tuned",
+    "bouc-wen-switched",
+];
+
+fn spring(p: Params, name: &str) -> Params {
+    let c2 = p.nums["plant.c2"];
+    let p = p
+        .with("damper.k_min", 0.5 * c2)
+        .with("damper.k_max", 2.0 * c2);
+    match name {
+        "mr-spring-passive" => p
+            .with_opt("damper.model", "mr-spring")
+            .with("damper.beta2", 300.0)
+            .with("controller.stiffness_command", 0.4),
+        "mr-spring-switched-lag" => p
+            .with_opt("damper.model", "mr-spring")
+            .with("damper.beta2", 300.0)
+            .with("damper.tau_k", 0.003)
+            .with_opt("controller.stiffness_law", "switched"),
+        "viscous-tuned" => p
+            .with_opt("damper.spring", "mr")
+            .with_opt("controller.stiffness_law", "frequency-tuned")
+            .with("controller.excitation_hz", 9.0),
+        "bouc-wen-switched" => p
+            .with_opt("damper.model", "bouc-wen")
+            .with_opt("damper.spring", "mr")
+            .with("damper.tau_k", 0.002)
+            .with_opt("controller.stiffness_law", "switched"),
+        _ => unreachable!("{name}"),
+    }
+}
+
+#[test]
+fn mr_spring_batch_equals_simulate_on_every_case_and_isa() {
+    let mut cases = Vec::new();
+    for s in SPRINGS {
+        for l in ["passive", "skyhook-on-off", "pid-rate-delay-noise"] {
+            for dist in DISTURBANCES {
+                for c in CONTACTS {
+                    let base = reference()
+                        .with("run.t_end", 0.04)
+                        .with("run.t_start_metrics", 0.005)
+                        .with("plant.gravity", 0.3)
+                        .with_opt("plant.contact", c);
+                    let native = s.starts_with("bouc-wen");
+                    let p = disturbance(law(spring(base, s), l, native), dist);
+                    cases.push((format!("{l}/{s}/{dist}/{c}"), p));
+                }
+            }
+        }
+    }
+    assert_eq!(cases.len(), 4 * 3 * 16);
+    assert_batch_equals_simulate(&cases);
+}

@@ -31,11 +31,22 @@ pub use crate::real::LANES;
 use crate::scenario::{Scenario, SimResult};
 #[cfg(target_arch = "x86_64")]
 use crate::simd::{F64x16, F64x8};
+use crate::spring::{self, SpringKind};
 
 /// What a lane block must share, as a sort key: the time grid, metric
-/// window, sample schedule, delay, sub-steps and damper model; then the live
+/// window, sample schedule, delay, sub-steps, damper model and spring kind; then the live
 /// state width and whether some law reads a2 (so similar lanes cluster).
-pub type BlockKey = (u64, usize, u64, u64, usize, usize, DamperKind, usize, bool);
+pub type BlockKey = (
+    u64,
+    usize,
+    u64,
+    u64,
+    usize,
+    usize,
+    (DamperKind, SpringKind),
+    usize,
+    bool,
+);
 
 pub fn block_key(s: &Scenario) -> BlockKey {
     (
@@ -45,7 +56,7 @@ pub fn block_key(s: &Scenario) -> BlockKey {
         s.controller.sample_period().to_bits(),
         s.controller.delay_steps(),
         s.substeps,
-        s.mount.damper.kind(),
+        (s.mount.damper.kind(), spring::kind(s.mount.spring.as_ref())),
         live_states(s),
         s.controller.needs_acceleration(),
     )

@@ -20,6 +20,7 @@ pub mod scenario;
 pub mod schema;
 pub mod select;
 pub mod simd;
+pub mod spring;
 pub mod stability;
 pub mod state;
 pub mod substeps;

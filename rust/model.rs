@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::integrator::OdeSystem;
 use crate::params::Params;
 use crate::real::Real;
+use crate::spring::{MrSpring, SpringConsts};
 pub use crate::state::{State, DAMPER0, LAG, STATE_LEN, V1, V2, Z1, Z2};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,6 +91,21 @@ impl Plant {
         }
     }
 
+    /// The same plant with element 2's stiffness `c2` (its static compression
+    /// recomputed).
+    pub fn with_c2(&self, c2: f64) -> Plant {
+        Plant::new(
+            self.m1,
+            self.m2,
+            self.c1,
+            c2,
+            self.beta1,
+            self.gravity,
+            self.contact,
+            self.equations,
+        )
+    }
+
     /// Undamped natural frequencies (rad/s) of the bilateral model, ascending.
     pub fn natural_frequencies(&self) -> (f64, f64) {
         // det(K − ω²M) = 0 for M = diag(m1, m2), K = [[c1+c2, −c2], [−c2, c2]].
@@ -145,6 +161,8 @@ pub struct StageInput {
     pub z0: f64,
     pub v0: f64,
     pub cmd: f64,
+    /// The MR spring's stiffness command u (ignored without one).
+    pub kcmd: f64,
 }
 
 /// What the metrics and traces need at one point, beyond the state.
@@ -157,6 +175,8 @@ pub struct Outputs<R: Real = f64> {
     pub damper_force: R,
     /// The command the damper actually follows (after the lag).
     pub effective_cmd: R,
+    /// Element 2's stiffness in effect (N/m).
+    pub stiffness: R,
     pub lifted: R::Mask,
 }
 
@@ -165,6 +185,8 @@ pub struct Outputs<R: Real = f64> {
 pub struct Mount {
     pub plant: Plant,
     pub damper: Damper,
+    /// Element 2's MR spring (None: the plant's fixed c2).
+    pub spring: Option<MrSpring>,
 }
 
 impl Mount {
@@ -174,7 +196,7 @@ impl Mount {
         let c = MountConsts::<f64>::gather(|_| self);
         let xs: [f64; STATE_LEN] = (*x).into();
         let mut d = [0.0; STATE_LEN];
-        let out = c.eval(&xs, u.z0, u.v0, u.cmd, &mut d);
+        let out = c.eval(&xs, u.z0, u.v0, u.cmd, u.kcmd, &mut d);
         *dx = State::from(d);
         out
     }
@@ -237,15 +259,38 @@ impl<R: Real> PlantConsts<R> {
 pub struct MountConsts<R: Real> {
     pub plant: PlantConsts<R>,
     pub damper: DamperConsts<R>,
+    /// Every lane's MR spring, or None (every lane's spring fixed).
+    pub spring: Option<SpringConsts<R>>,
 }
 
 impl<R: Real> MountConsts<R> {
     /// Lane l's constants from `mount(l)`; every lane's damper must be of
     /// one model (rust/lanes.rs groups blocks so).
     pub fn gather<'a>(mount: impl Fn(usize) -> &'a Mount) -> Self {
+        let mut plant = PlantConsts::gather(|l| &mount(l).plant);
+        let spring = mount(0).spring.as_ref().map(|_| {
+            let spring = |l: usize| {
+                mount(l)
+                    .spring
+                    .as_ref()
+                    .expect("a lane block's springs are all MR or all fixed")
+            };
+            // Element 2 lifts off at the spring's unstretched length, where
+            // its force is m2·g.
+            plant.delta2 = R::from_fn(|l| {
+                if mount(l).plant.contact == Contact::Unilateral {
+                    spring(l).delta_free
+                } else {
+                    f64::INFINITY
+                }
+            });
+            plant.f2_off = R::from_fn(|l| mount(l).plant.m2 * mount(l).plant.gravity);
+            SpringConsts::gather(spring)
+        });
         MountConsts {
-            plant: PlantConsts::gather(|l| &mount(l).plant),
+            plant,
             damper: DamperConsts::gather(|l| &mount(l).damper),
+            spring,
         }
     }
 
@@ -259,6 +304,7 @@ impl<R: Real> MountConsts<R> {
         z0: R,
         v0: R,
         cmd: R,
+        kcmd: R,
         dx: &mut [R; N],
     ) -> Outputs<R> {
         let p = &self.plant;
@@ -273,7 +319,14 @@ impl<R: Real> MountConsts<R> {
             .damper
             .force_and_deriv::<N, true>(s2, r2, x, cmd, effective_cmd, dx);
         let lifted2 = s2.gt(p.delta2);
-        let f2 = R::select(lifted2, p.f2_off, p.c2.mul_add(s2, fd));
+        let (stiffness, spring_force) = match &self.spring {
+            None => (p.c2, p.c2.mul_add(s2, fd)),
+            Some(sp) => {
+                let c2 = sp.stiffness(x, kcmd, dx);
+                (c2, sp.force(c2, s2) + fd)
+            }
+        };
+        let f2 = R::select(lifted2, p.f2_off, spring_force);
         let damper_force = R::select(lifted2, R::splat(0.0), fd);
         // (f2 − f1) or (−f2 − f1), each rounded once, as one fused op.
         let a1 = p.sgn2.mul_add(f2, -f1) * p.inv_m1;
@@ -287,6 +340,7 @@ impl<R: Real> MountConsts<R> {
             f2,
             damper_force,
             effective_cmd,
+            stiffness,
             lifted: lifted1 | lifted2,
         }
     }

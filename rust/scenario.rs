@@ -10,6 +10,7 @@ use crate::kernel;
 use crate::metrics::{Status, N_METRICS};
 use crate::model::{Mount, Plant, State, STATE_LEN, V1, V2, Z1, Z2};
 use crate::params::Params;
+use crate::spring::MrSpring;
 use crate::stability::check_damped_step;
 
 /// |z| beyond this (m) counts as divergence.
@@ -98,13 +99,27 @@ impl Scenario {
             return Err(Error::config("run.t_start_metrics", "must be < run.t_end"));
         }
         let plant = Plant::from_params(p)?;
-        plant.check_step(dt)?;
+        let disturbance = Disturbance::from_params(p, seed)?;
+        let spring = MrSpring::from_params(p, &plant, &disturbance)?;
+        // The step checks see the stiffest element 2 the spring can reach.
+        let stiffest = match &spring {
+            Some(sp) if sp.k_max > plant.c2 => plant.with_c2(sp.k_max),
+            _ => plant.clone(),
+        };
+        stiffest.check_step(dt)?;
+        let damper = Damper::from_params(p)?;
+        let substeps = Mount {
+            plant: stiffest.clone(),
+            damper: damper.clone(),
+            spring: None,
+        }
+        .substeps(dt)?;
         let mount = Mount {
             plant,
-            damper: Damper::from_params(p)?,
+            damper,
+            spring,
         };
-        let substeps = mount.substeps(dt)?;
-        let (plant, damper) = (&mount.plant, &mount.damper);
+        let damper = &mount.damper;
         let controller = Controller::from_params(p, damper, dt, seed)?;
         if matches!(damper.model, DamperModel::Viscous) {
             // A passive damper only ever holds its command; a controlled one
@@ -113,9 +128,8 @@ impl Scenario {
                 Law::Passive { command } => vec![*command],
                 _ => vec![damper.cmd_min, damper.cmd_max],
             };
-            check_damped_step(plant, &held, dt)?;
+            check_damped_step(&stiffest, &held, dt)?;
         }
-        let disturbance = Disturbance::from_params(p, seed)?;
         let mut x0 = State::zeros();
         for (i, key) in ["z1", "v1", "z2", "v2"].iter().enumerate() {
             x0[[Z1, V1, Z2, V2][i]] = p.get(&format!("run.initial_state.{key}"))?;

@@ -285,7 +285,7 @@ impl Section {
 }
 
 /// Values of `damper.model`.
-pub const MODELS: &[&str] = &["viscous", "bingham", "bouc-wen"];
+pub const MODELS: &[&str] = &["viscous", "bingham", "bouc-wen", "mr-spring"];
 /// Values of `controller.law`.
 pub const LAWS: &[&str] = &[
     "passive",
@@ -298,7 +298,9 @@ pub const LAWS: &[&str] = &[
     "pdd",
 ];
 const SEMI_ACTIVE: &[&str] = &["skyhook", "groundhook", "hybrid"];
-const MR: &[&str] = &["bingham", "bouc-wen"];
+const MR: &[&str] = &["bingham", "bouc-wen", "mr-spring"];
+/// The models an MR spring may be added beside (`damper.spring = "mr"`).
+const NOT_SPRING: &[&str] = &["viscous", "bingham", "bouc-wen"];
 const BW: &[&str] = &["bouc-wen"];
 const PRESET: Default = unset("from damper.preset");
 const PRESET_NAMES: &[&str] = &[BOUC_WEN_PRESETS[0].0];
@@ -352,7 +354,7 @@ const PLANT: &[Key] = &[
 // One row per key: a table, kept as written.
 #[rustfmt::skip]
 const DAMPER: &[Key] = &[
-    choice("model", MODELS, Default::Text("viscous"), "damper model (its command unit: N*s/m, A, V)"),
+    choice("model", MODELS, Default::Text("viscous"), "damper model (its command unit: N*s/m, A, V; mr-spring: the MR spring beside beta2 only)"),
     num("tau", NON_NEGATIVE, dflt(0.0), "s", "first-order lag of the damper behind its command"),
     num("beta_min", EXTENDED, dflt(0.0), "N*s/m", "lowest damping coefficient (command range; may be -inf)")
         .only(&["viscous"])
@@ -389,6 +391,13 @@ const DAMPER: &[Key] = &[
     // Unset rather than 1.0 so a resolved config (and its hash) stays as it was.
     num("v_ref", POSITIVE, unset("1 m/s"), "m/s", "stroke-rate scale the sub-step rule covers (faster: diverged)")
         .only(BW),
+    // The MR spring (README "The MR spring"); unset defaults keep a resolved
+    // config without one (and its hash) as it was.
+    choice("spring", &["fixed", "mr"], Default::Unset("fixed"), "element 2's spring: fixed (plant.c2) or an MR spring beside the damper")
+        .only(NOT_SPRING),
+    num("k_min", POSITIVE, unset("plant.c2"), "N/m", "MR spring: stiffness at stiffness command 0 (<= k_max)"),
+    num("k_max", POSITIVE, unset("plant.c2"), "N/m", "MR spring: stiffness at stiffness command 1"),
+    num("tau_k", NON_NEGATIVE, unset("0 s"), "s", "MR spring: first-order lag of the stiffness behind its command"),
 ];
 
 // One row per key: a table, kept as written.
@@ -419,6 +428,10 @@ const CONTROLLER: &[Key] = &[
     num("alpha", UNIT_INTERVAL, dflt(0.5), "1", "hybrid blend: 1 sky-hook, 0 ground-hook").only(&["hybrid"]),
     num("k_pdd", NON_NEGATIVE, unset("plant.c2"), "N/m", "power-driven damper: beta2 = clip(-k_pdd*s/s_dot); viscous only")
         .only(&["pdd"]),
+    // The MR spring's own law, sampled with the damper's (any controller.law).
+    choice("stiffness_law", &["passive", "switched", "frequency-tuned"], Default::Unset("passive"), "MR spring's law: held, switched (k_max while s2*s2_dot > 0), or tuned below f_exc/sqrt(2)"),
+    num("stiffness_command", UNIT_INTERVAL, unset("0"), "1", "MR spring's held stiffness command u (stiffness_law = passive)"),
+    num("excitation_hz", POSITIVE, unset("the disturbance's (instantaneous) frequency"), "Hz", "excitation frequency the frequency-tuned law reads"),
 ];
 
 const TONE: &[&str] = &["harmonic", "chirp"];
