@@ -480,6 +480,12 @@ def test_output_paths_are_checked_before_simulating(tmp_path, reference):
     assert sorted(os.listdir(tmp_path)) == ["file"]
 
 
+def unmount(d: Path) -> None:
+    """Unmount, lazily if something (a worker's last open file) still holds it."""
+    if subprocess.run(["umount", str(d)], capture_output=True, check=False).returncode:
+        subprocess.run(["umount", "-l", str(d)], capture_output=True, check=False)
+
+
 def mount_tmpfs(d: Path, options: str) -> bool:
     cmd = ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(d)]
     return subprocess.run(cmd, capture_output=True, check=False).returncode == 0
@@ -493,7 +499,7 @@ def read_only_dir(tmp_path):
     if not mount_tmpfs(d, "ro,size=1m"):
         pytest.skip("cannot mount a tmpfs here")
     yield d
-    subprocess.run(["umount", str(d)], check=False)
+    unmount(d)
 
 
 def test_a_read_only_directory_gives_one_line_in_every_writing_command(
@@ -581,7 +587,7 @@ def test_a_real_full_tmpfs(tmp_path, reference):
         assert res.returncode == 0, res.stderr
         same_table(out, ref)
     finally:
-        subprocess.run(["umount", str(d)], check=False)
+        unmount(d)
 
 
 def test_a_broken_pipe_loses_no_file(tmp_path, reference):
@@ -682,7 +688,7 @@ def test_a_table_larger_than_the_free_disk_is_refused_up_front(tmp_path, referen
         assert "free on" in line
         assert os.listdir(d) == []
     finally:
-        subprocess.run(["umount", str(d)], check=False)
+        unmount(d)
 
 
 def test_the_chunk_plan_is_computed_not_stored():

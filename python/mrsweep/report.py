@@ -134,6 +134,14 @@ class CaseInfo:
         return text + (" (idealised: active actuator)" if self.idealised else "")
 
 
+def _boxplot_horizontal() -> dict[str, Any]:
+    """matplotlib >= 3.10 spells it ``orientation`` (``vert`` is deprecated)."""
+    import matplotlib
+
+    major, minor = (int(x) for x in matplotlib.__version__.split(".")[:2])
+    return {"orientation": "horizontal"} if (major, minor) >= (3, 10) else {"vert": False}
+
+
 def _num(v: float) -> str:
     if math.isinf(v):
         return "inf" if v > 0 else "-inf"
@@ -685,7 +693,7 @@ def _distributions(
         if not data:
             continue
         fig, ax = plt.subplots(figsize=(8, 0.45 * len(data) + 1.5), constrained_layout=True)
-        ax.boxplot(data, vert=False, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
+        ax.boxplot(data, **_boxplot_horizontal(), whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
         _draw_confidence(
             ax,
             [c for c in rows if c["name"] + ("*" if c["idealised"] else "") in labels],
@@ -717,7 +725,7 @@ def _distributions(
                 rlabels.append(c["name"] + ("*" if c["idealised"] else ""))
         if rdata:
             fig, ax = plt.subplots(figsize=(8, 0.45 * len(rdata) + 1.8), constrained_layout=True)
-            ax.boxplot(rdata, vert=False, whis=(5, 95), showfliers=False)
+            ax.boxplot(rdata, **_boxplot_horizontal(), whis=(5, 95), showfliers=False)
             for i, c in enumerate(
                 c for c in rows if c["name"] + ("*" if c["idealised"] else "") in rlabels
             ):
