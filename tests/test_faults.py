@@ -472,7 +472,7 @@ def test_output_paths_are_checked_before_simulating(tmp_path, reference):
     for args in cases:
         t0 = time.monotonic()
         p = in_process(*args)
-        assert p.returncode == 2, (args, p.stderr)
+        assert p.returncode == 1, (args, p.stderr)  # an OS error, found before simulating
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and lines[0].startswith("mrsweep: error: "), (args, p.stderr)
         assert "Traceback" not in p.stderr
@@ -517,7 +517,7 @@ def test_a_read_only_directory_gives_one_line_in_every_writing_command(
     ]
     for args in cases:
         p = in_process(*args)
-        assert p.returncode == 2, (args, p.stderr)
+        assert p.returncode == 1, (args, p.stderr)  # an OS error, found before simulating
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and "is not writable" in lines[0], (args, p.stderr)
     assert os.listdir(read_only_dir) == []

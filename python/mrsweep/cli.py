@@ -2,7 +2,8 @@
 
 Exit codes: 0 success; 2 a bad config or bad usage (one line
 ``mrsweep: error: <key>: <rule>`` on stderr, no traceback, nothing written);
-1 a failure while running, an OS error included (one line; finished chunks are
+1 a failure while running, an OS error included, and an output path the OS
+will not let us write, found before simulating (one line; finished chunks are
 kept, the manifest says "failed"); 128 + the signal number when interrupted:
 130 for Ctrl-C / SIGINT, 143 for SIGTERM, 129 for SIGHUP (finished chunks are
 kept, the manifest says "interrupted", ``--resume`` continues).
@@ -575,11 +576,14 @@ def _main(argv: Sequence[str] | None) -> int:
         return (
             int(e.code) if isinstance(e.code, int) else (EXIT_OK if e.code is None else EXIT_USAGE)
         )
-    from mrsweep.errors import ConfigError
+    from mrsweep.errors import ConfigError, OutputPathError
 
     try:
         with _printed_warnings():
             return COMMANDS[args.command](args)
+    except OutputPathError as e:  # an OS condition, found before simulating
+        _err(_config_error_text(e))
+        return EXIT_FAILED
     except ConfigError as e:
         _err(_config_error_text(e))
         return EXIT_USAGE

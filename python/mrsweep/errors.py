@@ -57,6 +57,13 @@ class OutputError(ConfigError):
     directory."""
 
 
+class OutputPathError(ConfigError):
+    """An output path the operating system will not let mrsweep write (a missing
+    or read-only directory, a file in the way), found before anything is
+    simulated. The command exits 1, as for any OS error; ``key`` is the option
+    or config key that named the path."""
+
+
 class Interrupted(KeyboardInterrupt):
     """SIGINT, SIGTERM or SIGHUP arrived: handled like Ctrl-C (finished chunks
     are kept, the manifest says "interrupted"); ``signum`` says which."""

@@ -42,7 +42,7 @@ import pyarrow.parquet as pq
 
 from mrsweep import _core
 from mrsweep.config import schema
-from mrsweep.errors import ConfigError, MrsweepWarning, OutputError
+from mrsweep.errors import ConfigError, MrsweepWarning, OutputError, OutputPathError
 from mrsweep.lock import LOCK_NAME
 
 if TYPE_CHECKING:
@@ -417,7 +417,7 @@ def check_output(root: Path, *, resume: bool, overwrite: bool) -> str:
     if resume and overwrite:
         raise ConfigError("run.output", "--resume and --overwrite exclude each other")
     if root.exists() and not root.is_dir():
-        raise ConfigError("run.output", f"{str(root)!r} exists and is not a directory")
+        raise OutputPathError("run.output", f"{str(root)!r} exists and is not a directory")
     exists = root.is_dir()
     empty = exists and all(p.name == LOCK_NAME for p in root.iterdir())
     if resume:
@@ -447,8 +447,8 @@ def _nearest_existing(path: Path) -> Path:
 
 
 def check_dir_target(root: Path, key: str) -> None:
-    """A directory mrsweep is about to create or write: refused up front (a
-    ConfigError naming ``key``) when a part of its path is a file, or when the
+    """A directory mrsweep is about to create or write: refused up front (an
+    OutputPathError naming ``key``) when a part of its path is a file, or when the
     first existing directory on the path is not writable."""
     root = Path(root)
     anc = _nearest_existing(root)
@@ -458,9 +458,9 @@ def check_dir_target(root: Path, key: str) -> None:
             if anc != Path(os.path.abspath(root))
             else "exists and is not a directory"
         )
-        raise ConfigError(key, f"cannot write {str(root)!r}: {str(anc)!r} {what}")
+        raise OutputPathError(key, f"cannot write {str(root)!r}: {str(anc)!r} {what}")
     if not os.access(anc, os.W_OK | os.X_OK):
-        raise ConfigError(key, f"cannot write {str(root)!r}: {str(anc)!r} is not writable")
+        raise OutputPathError(key, f"cannot write {str(root)!r}: {str(anc)!r} is not writable")
 
 
 def check_file_target(path: Path, key: str, *, overwrite: bool = True) -> None:
@@ -470,13 +470,13 @@ def check_file_target(path: Path, key: str, *, overwrite: bool = True) -> None:
     path = Path(path)
     parent = Path(os.path.abspath(path)).parent
     if path.is_dir():
-        raise ConfigError(key, f"{str(path)!r} is a directory")
+        raise OutputPathError(key, f"{str(path)!r} is a directory")
     if not parent.is_dir():
         anc = _nearest_existing(parent)
         why = "does not exist" if anc.is_dir() else f"is not a directory ({str(anc)!r} is a file)"
-        raise ConfigError(key, f"cannot write {str(path)!r}: the directory {str(parent)!r} {why}")
+        raise OutputPathError(key, f"cannot write {str(path)!r}: the directory {str(parent)!r} {why}")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(key, f"cannot write {str(path)!r}: {str(parent)!r} is not writable")
+        raise OutputPathError(key, f"cannot write {str(path)!r}: {str(parent)!r} is not writable")
     if not overwrite and os.path.lexists(path):
         raise ConfigError(key, f"{str(path)!r} already exists; use --overwrite to replace it")
 
