@@ -5,6 +5,7 @@ against an uninterrupted run, bit for bit)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -404,6 +405,44 @@ def test_double_ctrl_c_is_quiet(tmp_path, reference, backend):
     assert manifest(out)["status"] == "interrupted"
     assert in_process("run", cfg, "-o", out, "--resume", "--no-progress").returncode == 0
     same_table(out, ref)
+
+
+def loky_workers(pid: int) -> list[int]:
+    out = []
+    for c in children(pid):
+        with contextlib.suppress(OSError):
+            if b"popen_loky_posix" in Path(f"/proc/{c}/cmdline").read_bytes():
+                out.append(c)
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc")
+def test_ctrl_c_while_the_loky_workers_start_is_quiet(tmp_path, reference):
+    # The moment the workers exist they are still importing joblib: a Ctrl-C to
+    # the group then must not make them print KeyboardInterrupt tracebacks.
+    cfg, _ = reference
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        mrsweep_cmd("run", cfg, "-o", out, "-j", "2", "--backend", "loky", "--no-progress"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while not (workers := loky_workers(proc.pid)):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.0005)
+    os.killpg(proc.pid, signal.SIGINT)
+    time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    rc = proc.wait(timeout=60)
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert rc == 130, err
+    assert "Traceback" not in err, err
+    assert "mrsweep: interrupted" in err
+    assert wait_dead(workers) == []
 
 
 def handlers_installed(pid: int) -> bool:
