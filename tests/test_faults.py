@@ -5,6 +5,7 @@ against an uninterrupted run, bit for bit)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -406,6 +407,44 @@ def test_double_ctrl_c_is_quiet(tmp_path, reference, backend):
     same_table(out, ref)
 
 
+def loky_workers(pid: int) -> list[int]:
+    out = []
+    for c in children(pid):
+        with contextlib.suppress(OSError):
+            if b"popen_loky_posix" in Path(f"/proc/{c}/cmdline").read_bytes():
+                out.append(c)
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc")
+def test_ctrl_c_while_the_loky_workers_start_is_quiet(tmp_path, reference):
+    # The moment the workers exist they are still importing joblib: a Ctrl-C to
+    # the group then must not make them print KeyboardInterrupt tracebacks.
+    cfg, _ = reference
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        mrsweep_cmd("run", cfg, "-o", out, "-j", "2", "--backend", "loky", "--no-progress"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while not (workers := loky_workers(proc.pid)):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.0005)
+    os.killpg(proc.pid, signal.SIGINT)
+    time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    rc = proc.wait(timeout=60)
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert rc == 130, err
+    assert "Traceback" not in err, err
+    assert "mrsweep: interrupted" in err
+    assert wait_dead(workers) == []
+
+
 def handlers_installed(pid: int) -> bool:
     """The command has installed its own stop handlers (SIGTERM caught: Python
     catches only SIGINT by default)."""
@@ -472,12 +511,18 @@ def test_output_paths_are_checked_before_simulating(tmp_path, reference):
     for args in cases:
         t0 = time.monotonic()
         p = in_process(*args)
-        assert p.returncode == 2, (args, p.stderr)
+        assert p.returncode == 1, (args, p.stderr)  # an OS error, found before simulating
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and lines[0].startswith("mrsweep: error: "), (args, p.stderr)
         assert "Traceback" not in p.stderr
         assert time.monotonic() - t0 < 20
     assert sorted(os.listdir(tmp_path)) == ["file"]
+
+
+def unmount(d: Path) -> None:
+    """Unmount, lazily if something (a worker's last open file) still holds it."""
+    if subprocess.run(["umount", str(d)], capture_output=True, check=False).returncode:
+        subprocess.run(["umount", "-l", str(d)], capture_output=True, check=False)
 
 
 def mount_tmpfs(d: Path, options: str) -> bool:
@@ -493,7 +538,7 @@ def read_only_dir(tmp_path):
     if not mount_tmpfs(d, "ro,size=1m"):
         pytest.skip("cannot mount a tmpfs here")
     yield d
-    subprocess.run(["umount", str(d)], check=False)
+    unmount(d)
 
 
 def test_a_read_only_directory_gives_one_line_in_every_writing_command(
@@ -511,7 +556,7 @@ def test_a_read_only_directory_gives_one_line_in_every_writing_command(
     ]
     for args in cases:
         p = in_process(*args)
-        assert p.returncode == 2, (args, p.stderr)
+        assert p.returncode == 1, (args, p.stderr)  # an OS error, found before simulating
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and "is not writable" in lines[0], (args, p.stderr)
     assert os.listdir(read_only_dir) == []
@@ -581,7 +626,7 @@ def test_a_real_full_tmpfs(tmp_path, reference):
         assert res.returncode == 0, res.stderr
         same_table(out, ref)
     finally:
-        subprocess.run(["umount", str(d)], check=False)
+        unmount(d)
 
 
 def test_a_broken_pipe_loses_no_file(tmp_path, reference):
@@ -682,7 +727,7 @@ def test_a_table_larger_than_the_free_disk_is_refused_up_front(tmp_path, referen
         assert "free on" in line
         assert os.listdir(d) == []
     finally:
-        subprocess.run(["umount", str(d)], check=False)
+        unmount(d)
 
 
 def test_the_chunk_plan_is_computed_not_stored():
