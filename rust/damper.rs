@@ -21,18 +21,36 @@
 //! so the constant −k1·x0 is part of the static equilibrium and is not applied
 //! (`damper.x0` is accepted, validated and documented, and changes nothing).
 //! The internal states live in the state vector: y at DAMPER0, z at DAMPER0+1,
-//! u at DAMPER0+2; at t = 0 the damper is at rest (y = x, z = 0, u = command).
+//! u at DAMPER0+2 and φ₀ at DAMPER0+3; at t = 0 the damper is at rest (y = x,
+//! z = 0, u = command, φ₀ = 0).
 //!
-//! # Stiffness and sub-steps
+//! # The hysteretic variable, at any stroke rate
 //!
-//! The sub-step rule linearises the whole mount with the damper:
-//! `rust/substeps.rs` ([`crate::model::Mount::substeps`]). The guard: a
-//! Bouc–Wen state with |ẋ − ẏ| beyond 1.25·v_ref (outside what the rule
-//! covers) or |z| beyond three times its bound (which the exact solution
-//! never leaves) makes the force and the damper's derivatives NaN, so the run
-//! stops as "diverged" instead of returning numbers from outside RK4's
-//! stability region; raise `damper.v_ref` for faster strokes. Bingham's
-//! stiffness (its slope fy/v_eps at zero rate) does not grow with the rate.
+//! z's equation is rate-independent: with φ = x − y (so φ̇ = ẋ − ẏ),
+//!
+//! ```text
+//! dz/dφ = A − β·|z|^n − γ·sgn(φ̇)·z·|z|^(n−1)
+//! ```
+//!
+//! Its stiffness in time, n·(β+γ)·z_b^(n−1)·|ẋ − ẏ| (9.4e4 1/s per m/s for
+//! the Spencer preset), grows with the stroke rate without bound, so RK4 on z
+//! needs sub-steps in proportion to the fastest rate a run reaches. Instead, z
+//! is not an RK4 state: every RK4 stage takes it from z at the sub-step's
+//! start, φ₀, and the stage's φ, z = Z(z(φ₀), φ − φ₀), the solution of dz/dφ
+//! over the stage's Δφ (z's ODE at the sign of Δφ), and after the sub-step z
+//! and φ₀ move on to its end ([`DamperConsts::end_substep`]). Z is integrated
+//! in φ by RK4 in as many steps as |Δφ| needs, each with h_φ·L ≤ 1/4 for L =
+//! n·(β+γ)·max(|z|, z_b)^(n−1), the Lipschitz bound of dz/dφ: at rest one
+//! step, in a fast stroke as many as its Δφ asks for, so the update is stable
+//! at any rate. The count is each lane's own (a lane block loops to its
+//! largest, the other lanes held), so a scenario computes the same bits in
+//! any lane, block or chunk. Z is exact where φ̇ keeps its sign over the
+//! stage (a sub-step where the stroke reverses takes the net Δφ). The rest of
+//! the model — y, whose pre-yield relaxation α·A/(c0 + c1) is stiff but
+//! does not grow with the rate — is RK4, sub-stepped by the rule of
+//! `rust/substeps.rs` ([`crate::model::Mount::substeps`]). No guard is left:
+//! a Bouc–Wen run stops only when it really diverges. Bingham's stiffness
+//! (its slope fy/v_eps at zero rate) does not grow with the rate.
 
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -40,24 +58,26 @@ use crate::real::Real;
 use crate::select::clamp_to;
 use crate::state::{State, DAMPER0, LAG, STATE_LEN, Z1, Z2};
 
-/// Bouc–Wen's internal states in the state vector.
+/// Bouc–Wen's internal states in the state vector: y, z at the sub-step's
+/// start, the filtered voltage u, and φ₀ = x − y where z was taken.
 pub const BW_Y: usize = DAMPER0;
 pub const BW_Z: usize = DAMPER0 + 1;
 pub const BW_U: usize = DAMPER0 + 2;
+pub const BW_PHI: usize = DAMPER0 + 3;
 
 /// At most this many RK4 sub-steps per integration step.
 pub const MAX_SUBSTEPS: usize = 1000;
 /// Eigenvalues are scaled by this before the RK4 stability test (margin for
 /// states between the sampled ones and for the linearisation).
 pub const STABILITY_SAFETY: f64 = 1.25;
-/// Default stroke-rate scale (m/s) the sub-step rule covers.
+/// Default stroke-rate scale (m/s) of the sub-step rule's linearisation.
 pub const DEFAULT_V_REF: f64 = 1.0;
-/// The Bouc–Wen guard: |z| beyond this multiple of its bound is divergence.
-const Z_GUARD: f64 = 3.0;
-/// The Bouc–Wen guard: a rate |ẋ − ẏ| beyond this multiple of `v_ref` leaves
-/// what the sub-step rule covers (its eigenvalues, scaled by
-/// [`STABILITY_SAFETY`], grow in proportion to the rate).
-pub const V_GUARD: f64 = STABILITY_SAFETY;
+/// The z update's steps in φ keep h_φ·L at most this (L: the Lipschitz
+/// bound of dz/dφ): RK4's error on a decaying mode is then 6e-6 per step.
+const Z_STEP_LIP: f64 = 0.25;
+/// At most this many steps in φ per stage (reached only at |Δφ| beyond
+/// ~1e-2 m per sub-step for the Spencer preset: a run flying apart).
+pub const MAX_Z_STEPS: usize = 4096;
 
 /// Named parameter sets for `damper.model = "bouc-wen"` (`damper.preset`),
 /// in SI units. docs/dampers.md gives each number's source and conversion.
@@ -229,11 +249,9 @@ pub struct Damper {
     inv_tau: f64,
     /// Optional parallel passive viscous coefficient (bingham, bouc-wen).
     pub beta2: f64,
-    /// Stroke-rate scale (m/s) the sub-step rule covers (`damper.v_ref`,
-    /// bouc-wen only; a rate beyond 1.25·v_ref stops the run as diverged).
+    /// Stroke-rate scale (m/s) of the sub-step rule's linearisation
+    /// (`damper.v_ref`, bouc-wen only; not a limit).
     pub v_ref: f64,
-    /// Bouc–Wen's guard on |z| (∞ for the other models).
-    z_guard: f64,
 }
 
 impl Damper {
@@ -320,10 +338,6 @@ impl Damper {
     }
 
     pub fn new(model: DamperModel, cmd_min: f64, cmd_max: f64, tau: f64, beta2: f64) -> Self {
-        let z_guard = match &model {
-            DamperModel::BoucWen(bw) => Z_GUARD * bw.z_bound(),
-            _ => f64::INFINITY,
-        };
         Damper {
             model,
             cmd_min,
@@ -332,7 +346,6 @@ impl Damper {
             inv_tau: if tau > 0.0 { 1.0 / tau } else { 0.0 },
             beta2,
             v_ref: DEFAULT_V_REF,
-            z_guard,
         }
     }
 
@@ -368,7 +381,18 @@ impl Damper {
             x[BW_Y] = x[Z2] - x[Z1];
             x[BW_Z] = 0.0;
             x[BW_U] = cmd;
+            x[BW_PHI] = 0.0;
         }
+    }
+
+    /// After an RK4 (sub-)step to stroke `s2`: Bouc–Wen's z and φ₀ move on
+    /// to the step's end (the width-1 instance of
+    /// [`DamperConsts::end_substep`]).
+    pub fn end_substep(&self, x: &mut State, s2: f64) {
+        let c = DamperConsts::<f64>::gather(|_| self);
+        let mut xs: [f64; STATE_LEN] = (*x).into();
+        c.end_substep(&mut xs, s2);
+        *x = State::from(xs);
     }
 
     /// The command the damper follows now: the lag state, or the held command.
@@ -401,25 +425,11 @@ impl Damper {
         eff: f64,
         dx: &mut State,
     ) -> f64 {
-        self.force_and_deriv_impl::<true>(s2, r2, x, cmd, eff, dx)
-    }
-
-    /// [`Self::force_and_deriv`]; `GUARD` = false skips the Bouc–Wen guard
-    /// (the sub-step rule linearises at the guard's edge).
-    pub(crate) fn force_and_deriv_impl<const GUARD: bool>(
-        &self,
-        s2: f64,
-        r2: f64,
-        x: &State,
-        cmd: f64,
-        eff: f64,
-        dx: &mut State,
-    ) -> f64 {
         let c = DamperConsts::<f64>::gather(|_| self);
         let xs: [f64; STATE_LEN] = (*x).into();
         let mut d = [0.0; STATE_LEN];
-        let f = c.force_and_deriv::<STATE_LEN, GUARD>(s2, r2, &xs, cmd, eff, &mut d);
-        for i in [LAG, BW_Y, BW_Z, BW_U] {
+        let f = c.force_and_deriv::<STATE_LEN>(s2, r2, &xs, cmd, eff, &mut d);
+        for i in [LAG, BW_Y, BW_Z, BW_U, BW_PHI] {
             dx[i] = d[i];
         }
         f
@@ -481,6 +491,9 @@ pub struct BoucWenConsts<R: Real> {
     a: R,
     n_minus_1: R,
     neg_eta: R,
+    /// n·(β + γ) and z's bound: the Lipschitz bound of dz/dφ.
+    n_beta_gamma: R,
+    z_bound: R,
 }
 
 impl<R: Real> BoucWenConsts<R> {
@@ -500,7 +513,73 @@ impl<R: Real> BoucWenConsts<R> {
             a: R::from_fn(|l| bw(l).a),
             n_minus_1: R::from_fn(|l| bw(l).n - 1.0),
             neg_eta: R::from_fn(|l| -bw(l).eta),
+            n_beta_gamma: R::from_fn(|l| bw(l).n * (bw(l).beta + bw(l).gamma)),
+            z_bound: R::from_fn(|l| bw(l).z_bound()),
         }
+    }
+
+    /// z·|z|^(n−1) and |z|^n.
+    #[inline(always)]
+    fn powers(&self, power: BwPower, z: R) -> (R, R) {
+        let az = z.abs();
+        match power {
+            BwPower::Two => (z * az, z * z),
+            BwPower::One => (z, az),
+            BwPower::General => {
+                let p = az.powf(self.n_minus_1);
+                (z * p, az * p)
+            }
+        }
+    }
+
+    /// Z(z0, Δφ): z after the relative displacement Δφ = Δ(x − y), the
+    /// solution of dz/dφ = A − β·|z|^n − γ·sgn(Δφ)·z·|z|^(n−1) by RK4 in φ,
+    /// in each lane's own number of steps (module doc). Δφ = 0 returns z0.
+    #[inline(always)]
+    pub fn advance_z(&self, power: BwPower, z0: R, dphi: R) -> R {
+        let zhat = z0.abs().max(self.z_bound);
+        let lip = match power {
+            BwPower::Two => self.n_beta_gamma * zhat,
+            BwPower::One => self.n_beta_gamma,
+            BwPower::General => self.n_beta_gamma * zhat.powf(self.n_minus_1),
+        };
+        let want = dphi.abs() * lip * R::splat(1.0 / Z_STEP_LIP);
+        let mut steps = [1usize; crate::real::LANES];
+        let mut most = 1;
+        for (l, m) in steps.iter_mut().enumerate().take(R::WIDTH) {
+            let q = want.lane(l);
+            // NaN (a run already lost) takes one step and stays NaN.
+            *m = if q > 1.0 {
+                (q.ceil() as usize).min(MAX_Z_STEPS)
+            } else {
+                1
+            };
+            most = most.max(*m);
+        }
+        let h = R::from_fn(|l| dphi.lane(l) / steps[l] as f64);
+        // −γ·sgn(Δφ), the sign of the stroke over the stage.
+        let neg_gamma_s = R::select(dphi.lt(R::splat(0.0)), -self.neg_gamma, self.neg_gamma);
+        let slope = |z: R| {
+            let (zz, zn) = self.powers(power, z);
+            neg_gamma_s.mul_add(zz, self.a - self.beta * zn)
+        };
+        let half = h * R::splat(0.5);
+        let sixth = h * R::splat(1.0 / 6.0);
+        let two = R::splat(2.0);
+        let mut z = z0;
+        for i in 0..most {
+            let k1 = slope(z);
+            let k2 = slope(half.mul_add(k1, z));
+            let k3 = slope(half.mul_add(k2, z));
+            let k4 = slope(h.mul_add(k3, z));
+            let next = sixth.mul_add(((k1 + two * k2) + two * k3) + k4, z);
+            z = if most == 1 {
+                next
+            } else {
+                R::select(R::mask_from_fn(|l| i < steps[l]), next, z)
+            };
+        }
+        z
     }
 
     /// Spencer et al.'s equations (module documentation): force and
@@ -513,15 +592,7 @@ impl<R: Real> BoucWenConsts<R> {
         let c0 = self.c0a + self.c0b * u;
         let yd = (alpha * z + c0 * xd + self.k0 * (x - y)) / (c0 + c1);
         let w = xd - yd;
-        let az = z.abs();
-        let (zz, zn) = match power {
-            BwPower::Two => (z * az, z * z),
-            BwPower::One => (z, az),
-            BwPower::General => {
-                let p = az.powf(self.n_minus_1);
-                (z * p, az * p)
-            }
-        };
+        let (zz, zn) = self.powers(power, z);
         let zd = self.neg_gamma * w.abs() * zz - self.beta * w * zn + self.a * w;
         let ud = self.neg_eta * (u - v);
         (c1 * yd + self.k1 * x, yd, zd, ud, w)
@@ -542,11 +613,9 @@ pub struct DamperConsts<R: Real> {
     fy0: R,
     fy_gain: R,
     v_eps: R,
-    /// Bouc–Wen, its parallel viscous part and its guard.
+    /// Bouc–Wen and its parallel viscous part.
     bw: Option<BoucWenConsts<R>>,
     beta2: R,
-    z_guard: R,
-    w_guard: R,
 }
 
 impl<R: Real> DamperConsts<R> {
@@ -580,8 +649,19 @@ impl<R: Real> DamperConsts<R> {
             v_eps: R::from_fn(|l| bingham(l)[3]),
             bw,
             beta2: R::from_fn(|l| damper(l).beta2),
-            z_guard: R::from_fn(|l| damper(l).z_guard),
-            w_guard: R::from_fn(|l| V_GUARD * damper(l).v_ref),
+        }
+    }
+
+    /// After an RK4 (sub-)step of the `N` live components to stroke `s2`:
+    /// Bouc–Wen's z moves on by the step's Δφ and φ₀ to its end (module
+    /// doc); nothing for the other models.
+    #[inline(always)]
+    pub fn end_substep<const N: usize>(&self, x: &mut [R; N], s2: R) {
+        if let (DamperKind::BoucWen(power), Some(bw)) = (self.kind, self.bw.as_ref()) {
+            assert!(N == STATE_LEN, "Bouc–Wen needs its internal states");
+            let phi = s2 - x[BW_Y];
+            x[BW_Z] = bw.advance_z(power, x[BW_Z], phi - x[BW_PHI]);
+            x[BW_PHI] = phi;
         }
     }
 
@@ -597,11 +677,10 @@ impl<R: Real> DamperConsts<R> {
 
     /// The damper's force at stroke s2 and rate r2, the models' one copy;
     /// writes the derivatives of the lag and of the internal states (those
-    /// of the `N` live components) into `dx`. `GUARD` = false skips the
-    /// Bouc–Wen guard.
+    /// of the `N` live components) into `dx`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn force_and_deriv<const N: usize, const GUARD: bool>(
+    pub fn force_and_deriv<const N: usize>(
         &self,
         s2: R,
         r2: R,
@@ -621,26 +700,17 @@ impl<R: Real> DamperConsts<R> {
             DamperKind::BoucWen(power) => {
                 assert!(N == STATE_LEN, "Bouc–Wen needs its internal states");
                 let bw = self.bw.as_ref().expect("Bouc–Wen constants");
-                let z = x[BW_Z];
-                let (f, yd, zd, ud, w) = bw.eval(power, s2, r2, x[BW_Y], z, x[BW_U], eff);
-                let force = f + self.beta2 * r2;
-                if GUARD {
-                    // Past what the sub-step rule covers (a rate beyond
-                    // 1.25·v_ref) or what the exact solution can reach (|z|
-                    // beyond its bound): stop as "diverged", never return
-                    // numbers from outside RK4's stability region.
-                    let ok = z.abs().le(self.z_guard) & w.abs().le(self.w_guard);
-                    let nan = R::splat(f64::NAN);
-                    dx[BW_Y] = R::select(ok, yd, nan);
-                    dx[BW_Z] = R::select(ok, zd, nan);
-                    dx[BW_U] = R::select(ok, ud, nan);
-                    R::select(ok, force, nan)
-                } else {
-                    dx[BW_Y] = yd;
-                    dx[BW_Z] = zd;
-                    dx[BW_U] = ud;
-                    force
-                }
+                // z at this stage: from z at the sub-step's start over the
+                // stage's Δφ (module doc); z and φ₀ are held through the
+                // stages and moved on by `end_substep`.
+                let phi = s2 - x[BW_Y];
+                let z = bw.advance_z(power, x[BW_Z], phi - x[BW_PHI]);
+                let (f, yd, _, ud, _) = bw.eval(power, s2, r2, x[BW_Y], z, x[BW_U], eff);
+                dx[BW_Y] = yd;
+                dx[BW_Z] = R::splat(0.0);
+                dx[BW_U] = ud;
+                dx[BW_PHI] = R::splat(0.0);
+                f + self.beta2 * r2
             }
         }
     }
@@ -720,6 +790,7 @@ mod tests {
             peak = peak.max(f.abs());
             z_max = z_max.max(x[BW_Z].abs());
             rk.step(&rig, &mut x, h, &u0, &input(t + 0.5 * h), &input(t + h));
+            d.end_substep(&mut x, input(t + h).0);
         }
         Loop {
             peak,
@@ -849,6 +920,7 @@ mod tests {
         let mut worst = 0.0f64;
         for k in 1..=5000 {
             rk.step(&rig, &mut x, h, &inp, &inp, &inp);
+            d.end_substep(&mut x, 0.0);
             let t = k as f64 * h;
             worst = worst.max((x[BW_U] - (1.0 - (-eta * t).exp())).abs());
         }
@@ -861,6 +933,7 @@ mod tests {
         let rig = Rig { d: &lagged };
         for _ in 0..10_000 {
             rk.step(&rig, &mut x, h, &inp, &inp, &inp);
+            lagged.end_substep(&mut x, 0.0);
         }
         // Two first-order lags in series (τ = 0.01 s, 1/η) at t = 0.1 s.
         let (a, b, t) = (100.0f64, eta, 0.1);
@@ -980,36 +1053,33 @@ mod tests {
         assert_eq!(prescribed_stroke_substeps(&viscous(0.0), 1e-3).unwrap(), 1);
         assert_eq!(prescribed_stroke_substeps(&viscous(1e-3), 1e-3).unwrap(), 1);
         assert!(prescribed_stroke_substeps(&viscous(1e-5), 1e-3).unwrap() > 1);
-        // Bouc–Wen: the z-dynamics rate ~ n(γ+β)z_b·v_ref ≈ 9.4e4 1/s at 1 m/s.
+        // Bouc–Wen: z is not an RK4 state (module doc); what is left is
+        // the pre-yield relaxation α·A/(c0 + c1), 1.6e3 1/s at 2.25 V, so
+        // dt = 1e-4 and 1e-3 need no sub-steps.
         let whole = |p: &Params| Mount {
             plant: Plant::from_params(p).unwrap(),
             damper: Damper::from_params(p).unwrap(),
             spring: None,
         };
         let d = whole(&mount("bouc-wen"));
-        let s4 = d.substeps(1e-4).unwrap();
-        assert!((3..=10).contains(&s4), "{s4}");
-        let s3 = d.substeps(1e-3).unwrap();
+        assert_eq!(d.substeps(1e-4).unwrap(), 1);
+        assert_eq!(d.substeps(1e-3).unwrap(), 1);
+        let s2 = d.substeps(1e-2).unwrap();
+        let s1 = d.substeps(1e-1).unwrap();
+        assert!(s2 > 1, "{s2}");
         // Proportional to dt (each count is rounded up).
-        assert_eq!((s3 as f64 / 10.0).ceil() as usize, s4, "{s3} vs {s4}");
+        assert_eq!((s1 as f64 / 10.0).ceil() as usize, s2, "{s1} vs {s2}");
         // Each chosen sub-step is stable; one fewer is not.
         let eigs = d.stiff_spectrum();
         let ok = |h: f64| eigs.iter().all(|l| rk4_stable(*l * (h * STABILITY_SAFETY)));
-        assert!(ok(1e-3 / s3 as f64) && !ok(1e-3 / (s3 - 1) as f64));
-        // Faster strokes need more.
+        assert!(ok(1e-1 / s1 as f64) && !ok(1e-1 / (s1 - 1) as f64));
+        // The stroke rate no longer sets the count.
         let fast = whole(&mount("bouc-wen").with("damper.v_ref", 3.0));
-        assert!(fast.substeps(1e-3).unwrap() > 2 * s3);
+        assert_eq!(fast.substeps(1e-1).unwrap(), s1);
         // Too coarse: refused, naming run.dt.
-        let err = d.substeps(0.1).unwrap_err();
+        let err = d.substeps(10.0).unwrap_err();
         assert_eq!(err.key(), "run.dt");
         assert!(err.to_string().contains("at most 1000"), "{err}");
-        // Within the plant's own RK4 limit (2.785/210 rad/s), beyond the damper's.
-        let coarse = mount("bouc-wen")
-            .with("run.dt", 0.012)
-            .with("damper.v_ref", 3.0);
-        let err = Scenario::from_params(&coarse, 0).unwrap_err();
-        assert_eq!(err.key(), "run.dt");
-        assert!(err.to_string().contains("sub-steps"), "{err}");
         // Bingham's smoothed yield is stiff near zero rate: a sharp one sub-steps.
         let sharp = mount("bingham").with("damper.v_eps", 1e-5);
         assert!(whole(&sharp).substeps(1e-4).unwrap() > 1);
@@ -1029,28 +1099,23 @@ mod tests {
         let coarse = law(mount("bouc-wen").with("run.dt", 5e-4));
         let fine = law(mount("bouc-wen").with("run.dt", 1e-5));
         let mut sc = Scenario::from_params(&coarse, 1).unwrap();
-        assert!(sc.substeps > 5, "{}", sc.substeps);
-        let a = sc.clone().run(0);
+        assert_eq!(sc.substeps, 1);
+        let a = sc.run(0);
         let b = Scenario::from_params(&fine, 1).unwrap().run(0);
         assert_eq!(a.status, Status::Ok);
         assert_eq!(b.status, Status::Ok);
-        // 10× the measured relative differences: 1.3e-4, 4.1e-4, 5.1e-8,
-        // 1.9e-4, 4.3e-4.
+        // The coarse run needs no sub-steps now (z is advanced in φ, module
+        // doc). 10× the measured relative differences: 1.55e-4, 4.3e-4,
+        // 9.1e-6, 2.1e-4, 4.1e-4.
         for (name, tol) in [
-            ("z2_rms", 1.3e-3),
-            ("v2_rms", 4e-3),
-            ("stroke2_peak", 5e-7),
-            ("energy_dissipated", 1.9e-3),
-            ("transmissibility", 4e-3),
+            ("z2_rms", 1.55e-3),
+            ("v2_rms", 4.3e-3),
+            ("stroke2_peak", 9.1e-5),
+            ("energy_dissipated", 2.1e-3),
+            ("transmissibility", 4.1e-3),
         ] {
             let (x, y) = (metric(&a, name), metric(&b, name));
             assert!((x - y).abs() <= tol * y.abs(), "{name}: {x} vs {y}");
         }
-        // The same dt without sub-steps leaves RK4's stability region: the
-        // guard stops it as diverged instead of returning numbers.
-        sc.substeps = 1;
-        let c = sc.run(0);
-        assert_eq!(c.status, Status::Diverged);
-        assert!(c.metrics.iter().all(|v| v.is_nan()));
     }
 }

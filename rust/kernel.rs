@@ -13,7 +13,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use rand_chacha::ChaCha8Rng;
 
 use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
-use crate::damper::{DamperKind, BW_U, BW_Y, BW_Z};
+use crate::damper::{DamperKind, BW_PHI, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
 use crate::integrator::{rk4_step, Stage};
 use crate::metrics::{Accumulator, Point, Status, N_METRICS};
@@ -406,7 +406,7 @@ pub fn run<R: Real, const N: usize>(
         }
         if k == 0 {
             // The damper at rest on the first command: the lag there,
-            // Bouc–Wen with y = stroke, z = 0, u = command.
+            // Bouc–Wen with y = stroke, z = 0, u = command, φ₀ = 0.
             if N > LAG {
                 x[LAG] = cmd;
             }
@@ -417,6 +417,7 @@ pub fn run<R: Real, const N: usize>(
                 x[BW_Y] = x[Z2] - x[Z1];
                 x[BW_Z] = zero;
                 x[BW_U] = cmd;
+                x[BW_PHI] = zero;
             }
         }
         let out = mount.eval(&x, z0, v0, cmd, kcmd, &mut k1);
@@ -471,6 +472,8 @@ pub fn run<R: Real, const N: usize>(
                 kcmd,
             };
             rk4_step(&mut x, h, &k1s, &stage);
+            let s2 = x[Z2] - x[Z1];
+            mount.damper.end_substep(&mut x, s2);
         }
         let limit = R::splat(DIVERGENCE_LIMIT);
         let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);

@@ -317,7 +317,7 @@ impl<R: Real> MountConsts<R> {
         let effective_cmd = self.damper.effective_command(x, cmd);
         let fd = self
             .damper
-            .force_and_deriv::<N, true>(s2, r2, x, cmd, effective_cmd, dx);
+            .force_and_deriv::<N>(s2, r2, x, cmd, effective_cmd, dx);
         let lifted2 = s2.gt(p.delta2);
         let (stiffness, spring_force) = match &self.spring {
             None => (p.c2, p.c2.mul_add(s2, fd)),

@@ -209,7 +209,7 @@ fn local_rhs(
     let s2 = x[Z2] - x[Z1];
     let r2 = x[V2] - x[V1];
     let eff = d.effective_command(x, cmd);
-    let fd = d.force_and_deriv_impl::<false>(s2, r2, x, cmd, eff, dx);
+    let fd = d.force_and_deriv(s2, r2, x, cmd, eff, dx);
     if let Some(pl) = plant {
         let f1 = pl.beta1 * x[V1] + pl.c1 * x[Z1];
         let f2 = if coupled { pl.c2 * s2 + fd } else { 0.0 };

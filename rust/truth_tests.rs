@@ -943,10 +943,12 @@ fn bouc_wen_starts_at_rest_with_the_papers_force() {
 }
 
 #[test]
-fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
-    // README / docs/dampers.md: a Bouc–Wen rate |ẋ − ẏ| beyond 1.25·v_ref
-    // stops the run as "diverged" instead of returning numbers. A 1 cm, 8 Hz
-    // base gives stroke rates of ~0.6 m/s: inside v_ref = 1, outside 0.2.
+fn bouc_wen_runs_at_any_stroke_rate() {
+    // rust/damper.rs: z is advanced by its own steps in φ, as many as each
+    // stage's Δφ needs, so no stroke rate stops a run and `damper.v_ref`
+    // (the linearisation's rate scale) sets no limit. A 1 cm, 8 Hz base
+    // gives stroke rates of ~0.6 m/s; 10 cm ~6 m/s, six times the old
+    // guard's 1.25 m/s.
     let base = plant()
         .with_opt("damper.model", "bouc-wen")
         .with_opt("controller.law", "passive")
@@ -957,11 +959,25 @@ fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
         .with("run.t_end", 0.5);
     let ok = simulate(&base, 0, 0).unwrap();
     assert_eq!(ok.status, Status::Ok);
+    let at = METRIC_NAMES.iter().position(|n| *n == "z2_rms").unwrap();
+    let z2 = |r: &SimResult| r.metrics[at];
     for v_ref in [0.2, 0.3] {
         let r = simulate(&base.clone().with("damper.v_ref", v_ref), 0, 0).unwrap();
-        assert_eq!(r.status, Status::Diverged, "v_ref {v_ref}");
-        assert!(r.metrics.iter().all(|m| m.is_nan()));
+        assert_eq!(r.status, Status::Ok, "v_ref {v_ref}");
+        assert_eq!(z2(&r).to_bits(), z2(&ok).to_bits(), "v_ref {v_ref}");
     }
+    let fast = base.clone().with("disturbance.amplitude", 0.1);
+    let mut sc = crate::scenario::Scenario::from_params(&fast, 0).unwrap();
+    let r = sc.run(1);
+    assert_eq!(r.status, Status::Ok);
+    let tr = r.trace.unwrap();
+    let rate = tr
+        .v2
+        .iter()
+        .zip(&tr.v1)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(rate > 4.0, "peak stroke rate {rate} m/s");
 }
 
 #[test]

@@ -1,8 +1,8 @@
 """Damper models of issue 6 through the full simulation (``mrsweep._core``):
 Bingham with zero yield is the viscous damper, every controller law drives
-every damper model within its native range, Bouc–Wen's sub-stepping matches a
-fine-step reference (and refuses a dt it cannot integrate), and a stroke faster than the sub-step rule covers stops as
-"diverged" instead of returning numbers. The model-level checks (passivity,
+every damper model within its native range, Bouc–Wen at a coarse dt matches a
+fine-step reference (and refuses a dt it cannot integrate), and any stroke rate
+runs (tests/test_bouc_wen_dop853.py checks a road bump against DOP853). The model-level checks (passivity,
 force rising with voltage, the voltage filter, preset values) are Rust unit
 tests in rust/damper.rs, which drive the damper with a prescribed stroke."""
 
@@ -166,19 +166,20 @@ def test_substepped_coarse_dt_matches_fine_reference():
 
 def test_too_coarse_dt_is_refused_naming_run_dt():
     with pytest.raises(ValueError, match=r"^run\.dt: .*at most 1000"):
-        # Within the plant's own RK4 limit (2.785/210 rad/s), beyond the damper's.
-        run("bouc-wen", run__dt=0.012, run__t_end=1.0, damper__v_ref=3.0)
+        # A pre-yield relaxation alpha_a*A/(c0 + c1) of 1e7 1/s at dt = 1e-3.
+        run("bouc-wen", run__dt=1e-3, run__t_end=0.1, damper__alpha_a=1e9)
     with pytest.raises(ValueError, match=r"^damper\.n: "):
         run("bouc-wen", damper__n=0.5)
 
 
-def test_stroke_beyond_v_ref_stops_as_diverged_not_garbage():
-    # ~0.6 m/s stroke rate: covered by the default v_ref = 1 m/s, not by 0.2.
+def test_any_stroke_rate_runs_and_v_ref_sets_no_limit():
+    # ~0.6 m/s stroke rate: beyond v_ref = 0.2 (once a stop as "diverged"), it
+    # runs to the same bits; z is advanced in its own steps (rust/damper.rs).
     ok, _ = run("bouc-wen", run__dt=5e-4, disturbance__amplitude=1e-2)
     assert ok["status"] == "ok"
     slow, _ = run("bouc-wen", run__dt=5e-4, disturbance__amplitude=1e-2, damper__v_ref=0.2)
-    assert slow["status"] == "diverged"
-    assert all(math.isnan(slow[n]) for n in ("z2_rms", "transmissibility"))
+    assert slow["status"] == "ok"
+    assert all(slow[n] == ok[n] for n in ("z2_rms", "transmissibility"))
 
 
 #: Spencer, Dyke, Sain & Carlson (1997), J. Eng. Mech. 123(3), Table 1,
