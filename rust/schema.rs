@@ -389,7 +389,7 @@ const DAMPER: &[Key] = &[
         .only(BW)
         .role(Role::CommandMax),
     // Unset rather than 1.0 so a resolved config (and its hash) stays as it was.
-    num("v_ref", POSITIVE, unset("1 m/s"), "m/s", "stroke-rate scale the sub-step rule covers (faster: diverged)")
+    num("v_ref", POSITIVE, unset("1 m/s"), "m/s", "stroke-rate scale of the sub-step rule's linearisation (not a limit: any rate runs)")
         .only(BW),
     // The MR spring (README "The MR spring"); unset defaults keep a resolved
     // config without one (and its hash) as it was.
