@@ -22,8 +22,21 @@ HEIGHT, LENGTH, SPEED = 0.05, 1.0, 12.5
 T_BUMP = LENGTH / SPEED
 T_END, DT = 1.0, 5e-5
 #: Spencer, Dyke, Sain & Carlson (1997), in SI.
-BW = dict(c0a=2100.0, c0b=350.0, k0=4690.0, c1a=28300.0, c1b=295.0, k1=500.0,
-          alpha_a=14000.0, alpha_b=69500.0, gamma=3.63e6, beta=3.63e6, a=301.0, n=2.0, eta=190.0)
+BW = {
+    "c0a": 2100.0,
+    "c0b": 350.0,
+    "k0": 4690.0,
+    "c1a": 28300.0,
+    "c1b": 295.0,
+    "k1": 500.0,
+    "alpha_a": 14000.0,
+    "alpha_b": 69500.0,
+    "gamma": 3.63e6,
+    "beta": 3.63e6,
+    "a": 301.0,
+    "n": 2.0,
+    "eta": 190.0,
+}
 
 
 def base(t: float) -> tuple[float, float]:
@@ -35,14 +48,18 @@ def base(t: float) -> tuple[float, float]:
 
 def rhs(t, s, volts):
     z1, v1, z2, v2, y, z, u = s
-    z0, v0 = base(t)
+    z0, _ = base(t)
     x, xd = z2 - z1, v2 - v1
     alpha = BW["alpha_a"] + BW["alpha_b"] * u
     c1 = BW["c1a"] + BW["c1b"] * u
     c0 = BW["c0a"] + BW["c0b"] * u
     yd = (alpha * z + c0 * xd + BW["k0"] * (x - y)) / (c0 + c1)
     w = xd - yd
-    zd = -BW["gamma"] * abs(w) * z * abs(z) ** (BW["n"] - 1) - BW["beta"] * w * abs(z) ** BW["n"] + BW["a"] * w
+    zd = (
+        -BW["gamma"] * abs(w) * z * abs(z) ** (BW["n"] - 1)
+        - BW["beta"] * w * abs(z) ** BW["n"]
+        + BW["a"] * w
+    )
     fd = c1 * yd + BW["k1"] * x
     f1 = C1 * (z1 - z0)
     f2 = C2 * x + fd
@@ -56,8 +73,16 @@ def reference(volts: float) -> dict[str, float]:
     # Piecewise at the bump's end, where the base's acceleration jumps.
     parts = []
     for lo, hi, s in ((0.0, T_BUMP, s0), (T_BUMP, T_END, None)):
-        sol = solve_ivp(rhs, (lo, hi), s if s is not None else parts[-1].y[:, -1], method="DOP853",
-                        rtol=1e-11, atol=1e-14, dense_output=True, args=(volts,))
+        sol = solve_ivp(
+            rhs,
+            (lo, hi),
+            s if s is not None else parts[-1].y[:, -1],
+            method="DOP853",
+            rtol=1e-11,
+            atol=1e-14,
+            dense_output=True,
+            args=(volts,),
+        )
         assert sol.success, sol.message
         parts.append(sol)
     a2, z2 = [], []
@@ -74,11 +99,26 @@ def reference(volts: float) -> dict[str, float]:
 
 
 def core(volts: float, **extra: float) -> dict:
-    opts = {"disturbance.kind": "bump", "damper.model": "bouc-wen", "plant.contact": "bilateral",
-            "controller.law": "passive"}
-    params = {"run.t_end": T_END, "run.dt": DT, "plant.m1": M1, "plant.m2": M2, "plant.c1": C1,
-              "plant.c2": C2, "plant.beta1": 0.0, "disturbance.height": HEIGHT,
-              "disturbance.length": LENGTH, "disturbance.speed": SPEED, "controller.command": volts, **extra}
+    opts = {
+        "disturbance.kind": "bump",
+        "damper.model": "bouc-wen",
+        "plant.contact": "bilateral",
+        "controller.law": "passive",
+    }
+    params = {
+        "run.t_end": T_END,
+        "run.dt": DT,
+        "plant.m1": M1,
+        "plant.m2": M2,
+        "plant.c1": C1,
+        "plant.c2": C2,
+        "plant.beta1": 0.0,
+        "disturbance.height": HEIGHT,
+        "disturbance.length": LENGTH,
+        "disturbance.speed": SPEED,
+        "controller.command": volts,
+        **extra,
+    }
     return _core.simulate(opts, params, 0, 0)[0]
 
 
