@@ -1,8 +1,10 @@
 //! Cost of each damper model (issue 6): RK4 integration steps per second of
 //! one scenario on the bench plant of issue 5 under the same 15 Hz harmonic
 //! base motion, passive law, for the viscous, bingham and bouc-wen dampers.
-//! A bouc-wen step is several RK4 sub-steps (the count `Mount::substeps`
-//! chooses, printed below); throughput counts integration steps of `run.dt`.
+//! A step is as many RK4 sub-steps as `Mount::substeps` chooses (printed
+//! below; 1 for the bouc-wen preset since issue 12, whose z update takes
+//! steps in φ in proportion to the stroke: bouc-wen-fast-stroke is its cost
+//! at ~2 m/s); throughput counts integration steps of `run.dt`.
 //! Run: cargo bench --bench dampers (ratios in docs/dampers.md)
 
 use std::hint::black_box;
@@ -48,11 +50,12 @@ fn rows() -> Vec<(&'static str, Params)> {
                 .with("controller.command", 1.0),
         ),
         (
-            // The sub-step rule sized for slower strokes (0.25 m/s).
-            "bouc-wen-vref-0.25",
+            // The z update's steps in φ grow with the stroke rate: 20 mm
+            // at 15 Hz, stroke rates up to ~2 m/s (beyond the old guard).
+            "bouc-wen-fast-stroke",
             plant()
                 .with_opt("damper.model", "bouc-wen")
-                .with("damper.v_ref", 0.25)
+                .with("disturbance.amplitude", 2e-2)
                 .with("controller.command", 1.0),
         ),
     ]
@@ -78,7 +81,7 @@ fn setup(c: &mut Criterion) {
     g.sample_size(20);
     for (name, p) in rows()
         .into_iter()
-        .filter(|(n, _)| *n != "bouc-wen-vref-0.25")
+        .filter(|(n, _)| *n != "bouc-wen-fast-stroke")
     {
         g.bench_function(name, |b| {
             b.iter(|| Scenario::from_params(black_box(&p), 1).unwrap())
@@ -86,7 +89,8 @@ fn setup(c: &mut Criterion) {
     }
     // A different damper every scenario: the rule's linearisations run each
     // time (the per-thread cache of the last answer never hits).
-    let pair: Vec<Params> = rows().into_iter().skip(2).map(|(_, p)| p).collect();
+    let bw = rows().swap_remove(2).1;
+    let pair = [bw.clone(), bw.with("damper.v_ref", 0.25)];
     g.bench_function("bouc-wen-uncached", |b| {
         let mut i = 0usize;
         b.iter(|| {
