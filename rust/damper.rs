@@ -39,7 +39,7 @@
 //! start, φ₀, and the stage's φ, z = Z(z(φ₀), φ − φ₀), the solution of dz/dφ
 //! over the stage's Δφ (z's ODE at the sign of Δφ), and after the sub-step z
 //! and φ₀ move on to its end ([`DamperConsts::end_substep`]). Z is integrated
-//! in φ by RK4 in as many steps as |Δφ| needs, each with h_φ·L ≤ 1/4 for L =
+//! in φ by RK4 in as many steps as |Δφ| needs, each with h_φ·L ≤ 1 for L =
 //! n·(β+γ)·max(|z|, z_b)^(n−1), the Lipschitz bound of dz/dφ: at rest one
 //! step, in a fast stroke as many as its Δφ asks for, so the update is stable
 //! at any rate. The count is each lane's own (a lane block loops to its
@@ -73,8 +73,10 @@ pub const STABILITY_SAFETY: f64 = 1.25;
 /// Default stroke-rate scale (m/s) of the sub-step rule's linearisation.
 pub const DEFAULT_V_REF: f64 = 1.0;
 /// The z update's steps in φ keep h_φ·L at most this (L: the Lipschitz
-/// bound of dz/dφ): RK4's error on a decaying mode is then 6e-6 per step.
-const Z_STEP_LIP: f64 = 0.25;
+/// bound of dz/dφ): RK4 then follows a decaying mode within 2 % of its
+/// deviation per step (the bump case of tests/test_bouc_wen_dop853.py reads
+/// the same to 1e-7 at 1.0 and at 0.25, which costs 2× more).
+const Z_STEP_LIP: f64 = 1.0;
 /// At most this many steps in φ per stage (reached only at |Δφ| beyond
 /// ~1e-2 m per sub-step for the Spencer preset: a run flying apart).
 pub const MAX_Z_STEPS: usize = 4096;
