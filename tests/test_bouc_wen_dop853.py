@@ -130,7 +130,7 @@ def test_bump_case_runs_and_matches_dop853(volts):
     for name in ("a2_rms", "z2_peak"):
         err = abs(got[name] / want[name] - 1.0)
         print(f"{volts} V {name}: {got[name]:.6g} vs {want[name]:.6g} ({err:.2e})")
-        # Issue 12 asks for 0.5 %. Measured: 1.9e-8 / 6.5e-8 (0 V), 7.6e-8 /
-        # 2.2e-8 (2 V); the old RK4-on-z scheme, at damper.v_ref = 4, was 7e-4
+        # Issue 12 asks for 0.5 %. Measured: 2.1e-8 / 7.5e-8 (0 V), 7.4e-8 /
+        # 3.0e-8 (2 V); the old RK4-on-z scheme, at damper.v_ref = 4, was 7e-4
         # off on a2_rms (the issue's 1.413 against 1.414).
-        assert err < 8e-7, (name, got[name], want[name])
+        assert err < 7.5e-7, (name, got[name], want[name])
