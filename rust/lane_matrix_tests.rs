@@ -440,3 +440,34 @@ fn mr_spring_batch_equals_simulate_on_every_case_and_isa() {
     assert_eq!(cases.len(), 4 * 3 * 16);
     assert_batch_equals_simulate(&cases);
 }
+
+#[test]
+fn bouc_wen_lanes_of_different_stroke_rates_equal_width_1() {
+    // The z update takes each lane's own number of steps in φ (rust/damper.rs):
+    // lanes of 0.1 mm to 30 mm strokes (rates ~0.01 to ~3 m/s) share blocks,
+    // the slow ones held while the fast ones step on, and each lane's bits
+    // are its width-1 bits under every ISA.
+    let base = reference()
+        .with("run.t_end", 0.05)
+        .with_opt("damper.model", "bouc-wen")
+        .with_opt("plant.contact", "bilateral")
+        .with_opt("controller.law", "passive")
+        .with("controller.command", 1.0);
+    let amps: Vec<f64> = (0..20).map(|i| 1e-4 * 1.35f64.powi(i)).collect();
+    let seeds = vec![0u64; amps.len()];
+    let cols: Vec<(&str, &[f64])> = vec![("disturbance.amplitude", &amps)];
+    let want: Vec<Vec<u64>> = amps
+        .iter()
+        .map(|a| {
+            let r = simulate(&base.clone().with("disturbance.amplitude", *a), 0, 0).unwrap();
+            assert_eq!(r.status, crate::metrics::Status::Ok, "{a}");
+            result_bits(&r.metrics, r.status as u8, r.diverged_at)
+        })
+        .collect();
+    for isa in [0, 1, 2] {
+        crate::lanes::set_isa_cap(isa);
+        let got = batch_bits(&run_batch(&base, &cols, &seeds).unwrap());
+        assert_eq!(got, want, "isa level {isa}");
+    }
+    crate::lanes::set_isa_cap(u8::MAX);
+}
