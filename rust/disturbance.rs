@@ -774,27 +774,38 @@ fn uniform_eval(knots: &[f64], sample_hz: f64, t: f64) -> (f64, f64) {
 
 impl Recorded {
     fn from_params(p: &Params) -> Result<Self> {
-        const KEY: &str = "disturbance.path";
+        Self::from_columns(p, "disturbance", "z0")
+    }
+
+    /// The record of `<section>.t` and `<section>.<value>` (and, for the
+    /// disturbance, its optional `v0`), checked; errors name `<section>.path`.
+    pub(crate) fn from_columns(p: &Params, section: &str, value: &str) -> Result<Self> {
+        let path_key = format!("{section}.path");
+        let key_name = path_key.as_str();
         let get = |name: &str| {
-            p.arrays.get(&key(name)).ok_or_else(|| {
+            p.arrays.get(&format!("{section}.{name}")).ok_or_else(|| {
                 Error::config(
-                    KEY,
+                    key_name,
                     format!(
-                        "a recorded disturbance needs sampled columns t and z0, \
-                         got no disturbance.{name}"
+                        "a recorded {section} needs sampled columns t and {value}, \
+                         got no {section}.{name}"
                     ),
                 )
             })
         };
         let t = get("t")?;
-        let z = get("z0")?;
-        let v = p.arrays.get("disturbance.v0");
+        let z = get(value)?;
+        let v = if section == "disturbance" {
+            p.arrays.get("disturbance.v0")
+        } else {
+            None
+        };
         let n = t.len();
         if z.len() != n {
             return Err(Error::config(
-                KEY,
+                key_name,
                 format!(
-                    "columns t and z0 must have equal lengths, got {n} and {}",
+                    "columns t and {value} must have equal lengths, got {n} and {}",
                     z.len()
                 ),
             ));
@@ -802,7 +813,7 @@ impl Recorded {
         if let Some(v) = v {
             if v.len() != n {
                 return Err(Error::config(
-                    KEY,
+                    key_name,
                     format!(
                         "columns t and v0 must have equal lengths, got {n} and {}",
                         v.len()
@@ -812,24 +823,24 @@ impl Recorded {
         }
         if n < 2 {
             return Err(Error::config(
-                KEY,
+                key_name,
                 format!("needs at least 2 samples, got {n}"),
             ));
         }
-        let columns = [("t", Some(t)), ("z0", Some(z)), ("v0", v)];
+        let columns = [("t", Some(t)), (value, Some(z)), ("v0", v)];
         for (name, col) in columns {
             if let Some((i, x)) =
                 col.and_then(|c| c.iter().enumerate().find(|(_, x)| !x.is_finite()))
             {
                 return Err(Error::config(
-                    KEY,
+                    key_name,
                     format!("column {name} must be finite, got {x} at row {i}"),
                 ));
             }
         }
         if let Some(i) = (1..n).find(|&i| !(t[i] > t[i - 1])) {
             return Err(Error::config(
-                KEY,
+                key_name,
                 format!(
                     "column t must be strictly increasing, got t[{i}] = {} after t[{}] = {}",
                     t[i],
@@ -844,8 +855,10 @@ impl Recorded {
         };
         if let Some((i, x)) = slope.iter().enumerate().find(|(_, x)| !x.is_finite()) {
             return Err(Error::config(
-                KEY,
-                format!("slope dz0/dt must be finite, got {x} at row {i} (samples too close?)"),
+                key_name,
+                format!(
+                    "slope d{value}/dt must be finite, got {x} at row {i} (samples too close?)"
+                ),
             ));
         }
         Ok(Recorded {
@@ -890,7 +903,7 @@ impl Recorded {
     }
 
     #[inline]
-    fn eval(&self, x: f64) -> (f64, f64) {
+    pub(crate) fn eval(&self, x: f64) -> (f64, f64) {
         match self.outside(x) {
             Some(held) => held,
             None => self.on_segment(self.segment(x), x),

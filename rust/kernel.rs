@@ -16,10 +16,11 @@ use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
 use crate::damper::{DamperKind, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
 use crate::integrator::{rk4_step, Stage};
-use crate::metrics::{Accumulator, Point, Status, N_METRICS};
+use crate::metrics::{Accumulator, MetricSettings, Point, Status, N_METRICS};
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
+use crate::weighting::Filters;
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
 /// (and the damper's lag) or 8 (and Bouc–Wen's internal states).
@@ -271,12 +272,13 @@ impl<'a, R: Real> Base<'a, R> {
     }
 }
 
-/// The mount at an RK4 stage: base motion at t + h/2 and t + h, the held
-/// command.
+/// The mount at an RK4 stage: base motion and the force on m2 at t + h/2
+/// and t + h, the held command.
 struct MountStage<'a, R: Real> {
     mount: &'a MountConsts<R>,
     mid: (R, R),
     end: (R, R),
+    force: Option<(R, R)>,
     cmd: R,
 }
 
@@ -284,7 +286,62 @@ impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
     #[inline(always)]
     fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
         let (z0, v0) = if end { self.end } else { self.mid };
-        self.mount.eval(x, z0, v0, self.cmd, dx);
+        let force = self.force.map(|(m, e)| if end { e } else { m });
+        self.mount.eval(x, z0, v0, self.cmd, force, dx);
+    }
+}
+
+/// The force on m2 of every lane at the half-step samples of the current
+/// block (F and its quadrature), filled lane by lane from rust/force.rs.
+struct ForceSamples<R: Real> {
+    f: Vec<R>,
+    q: Vec<R>,
+    fs: Vec<f64>,
+    qs: Vec<f64>,
+}
+
+impl<R: Real> ForceSamples<R> {
+    fn new(len: usize) -> Self {
+        ForceSamples {
+            f: vec![R::splat(0.0); len],
+            q: vec![R::splat(0.0); len],
+            fs: vec![0.0; len],
+            qs: vec![0.0; len],
+        }
+    }
+
+    fn refill<'a>(&mut self, lane: impl Fn(usize) -> &'a Scenario, t0: f64, step: f64, m: usize) {
+        for l in 0..R::WIDTH {
+            lane(l)
+                .force
+                .fill(t0, step, &mut self.fs[..m], &mut self.qs[..m]);
+            for j in 0..m {
+                self.f[j].set_lane(l, self.fs[j]);
+                self.q[j].set_lane(l, self.qs[j]);
+            }
+        }
+    }
+}
+
+/// The metrics' settings of scenario `s` whose window opens at step
+/// `first`: its ISO 10816 zones, and the steps over which the transmitted
+/// force is demodulated — the last whole periods of a single-tone force
+/// inside the window (after an unbalance's run-up).
+pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
+    let n = s.n_steps as f64;
+    let mut demod_from = f64::INFINITY;
+    if let Some((f, from)) = s.force.tone() {
+        let t0 = (first as f64 * s.dt).max(from);
+        let whole = ((n * s.dt - t0) * f * (1.0 + 1e-12)).floor();
+        if whole >= 1.0 {
+            demod_from = n - (whole / (f * s.dt)).round();
+        }
+    }
+    MetricSettings {
+        zones: s.metrics.zones,
+        demod_from,
+        demod_to: n,
+        mtvv_len: (1.0 / s.dt).round().max(1.0) as usize,
     }
 }
 
@@ -330,7 +387,10 @@ pub fn run<R: Real, const N: usize>(
     let mut cmd = zero;
     let mut samples = 0u64;
     let mut next_sample = 0usize;
-    let mut acc = Accumulator::<R>::default();
+    let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
+    let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
+    let has_force = s0.force.is_some();
+    let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
@@ -341,13 +401,17 @@ pub fn run<R: Real, const N: usize>(
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
             base.refill(k, k as f64 * dt, 0.5 * h, m);
+            if let Some(fs) = forces.as_mut() {
+                fs.refill(lane, k as f64 * dt, 0.5 * h, m);
+            }
         }
         let j = per_step * (k - block_start);
         let (z0, v0) = base.at(j);
+        let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
-            let o = mount.eval(&x, z0, v0, cmd, &mut scratch);
+            let o = mount.eval(&x, z0, v0, cmd, force_at(j), &mut scratch);
             (o.a2, o.damper_force)
         } else {
             (zero, zero)
@@ -395,7 +459,8 @@ pub fn run<R: Real, const N: usize>(
                 x[BW_U] = cmd;
             }
         }
-        let out = mount.eval(&x, z0, v0, cmd, &mut k1);
+        let out = mount.eval(&x, z0, v0, cmd, force_at(j), &mut k1);
+        let weighted = filters.step(out.a2, x[V2]);
         if k >= first_metric_step {
             acc.record(&Point {
                 z0,
@@ -408,6 +473,11 @@ pub fn run<R: Real, const N: usize>(
                 cmd,
                 saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
                 lifted: out.lifted,
+                f1: out.f1,
+                force: force_at(j).unwrap_or(zero),
+                force_q: forces.as_ref().map_or(zero, |fs| fs.q[j]),
+                weighted,
+                step: k as f64,
             });
         }
         if let Some((tr, every)) = trace.as_mut() {
@@ -434,7 +504,7 @@ pub fn run<R: Real, const N: usize>(
             let jj = j + 2 * s;
             if s > 0 {
                 let (zs, vs) = base.at(jj);
-                mount.eval(&x, zs, vs, cmd, &mut k1);
+                mount.eval(&x, zs, vs, cmd, force_at(jj), &mut k1);
             }
             let (zm, vm) = base.at(jj + 1);
             let (ze, ve) = base.at(jj + 2);
@@ -443,6 +513,7 @@ pub fn run<R: Real, const N: usize>(
                 mount: &mount,
                 mid: (zm, vm),
                 end: (ze, ve),
+                force: forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
                 cmd,
             };
             rk4_step(&mut x, h, &k1s, &stage);

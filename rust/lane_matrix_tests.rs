@@ -256,12 +256,23 @@ fn simulate_case(p: &Params) -> Vec<Vec<u64>> {
 }
 
 const GOLDEN: &str = include_str!("testdata/lane_matrix.golden");
+/// The golden file pins the metric columns that existed when it was
+/// captured (the first 14); later columns are pinned by the lane checks.
+const GOLDEN_METRICS: usize = 14;
+
+/// A case's result rows as the golden digest saw them: its first
+/// `GOLDEN_METRICS` metrics, the status and the divergence time.
+fn golden_rows(rows: Vec<Vec<u64>>) -> Vec<Vec<u64>> {
+    rows.into_iter()
+        .map(|r| [&r[..GOLDEN_METRICS], &r[N_METRICS..]].concat())
+        .collect()
+}
 
 #[test]
 fn golden_bits_of_the_scalar_path() {
     let lines: Vec<String> = cases()
         .iter()
-        .map(|(name, p)| format!("{name} {:016x}", digest(&simulate_case(p))))
+        .map(|(name, p)| format!("{name} {:016x}", digest(&golden_rows(simulate_case(p)))))
         .collect();
     if std::env::var("MRSWEEP_WRITE_GOLDEN").as_deref() == Ok("1") {
         let path = concat!(

@@ -33,9 +33,21 @@ use crate::scenario::{Scenario, SimResult};
 use crate::simd::{F64x16, F64x8};
 
 /// What a lane block must share, as a sort key: the time grid, metric
-/// window, sample schedule, delay, sub-steps and damper model; then the live
+/// window, sample schedule, delay, sub-steps, damper model and whether a
+/// force acts on m2; then the live
 /// state width and whether some law reads a2 (so similar lanes cluster).
-pub type BlockKey = (u64, usize, u64, u64, usize, usize, DamperKind, usize, bool);
+pub type BlockKey = (
+    u64,
+    usize,
+    u64,
+    u64,
+    usize,
+    usize,
+    DamperKind,
+    bool,
+    usize,
+    bool,
+);
 
 pub fn block_key(s: &Scenario) -> BlockKey {
     (
@@ -46,16 +58,18 @@ pub fn block_key(s: &Scenario) -> BlockKey {
         s.controller.delay_steps(),
         s.substeps,
         s.mount.damper.kind(),
+        s.force.is_some(),
         live_states(s),
         s.controller.needs_acceleration(),
     )
 }
 
-/// Whether two scenarios may share one lane block (the first seven fields
+/// Whether two scenarios may share one lane block (the first eight fields
 /// of the key; the last two only order blocks).
 pub fn same_block(a: &Scenario, b: &Scenario) -> bool {
     let (ka, kb) = (block_key(a), block_key(b));
-    (ka.0, ka.1, ka.2, ka.3, ka.4, ka.5, ka.6) == (kb.0, kb.1, kb.2, kb.3, kb.4, kb.5, kb.6)
+    (ka.0, ka.1, ka.2, ka.3, ka.4, ka.5, ka.6, ka.7)
+        == (kb.0, kb.1, kb.2, kb.3, kb.4, kb.5, kb.6, kb.7)
 }
 
 /// ISA levels: 0 portable, 1 AVX2 + FMA, 2 AVX-512F.

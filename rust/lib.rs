@@ -8,6 +8,7 @@ pub mod controller;
 pub mod damper;
 pub mod disturbance;
 pub mod error;
+pub mod force;
 pub mod integrator;
 pub mod kernel;
 pub mod lanes;
@@ -23,6 +24,7 @@ pub mod simd;
 pub mod stability;
 pub mod state;
 pub mod substeps;
+pub mod weighting;
 
 #[cfg(feature = "python")]
 mod python;

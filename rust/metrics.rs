@@ -1,10 +1,37 @@
 //! Online metrics of the README's metric table, accumulated point by point over
-//! [t_start_metrics, t_end] — no trajectory is stored.
+//! [t_start_metrics, t_end] — no trajectory is stored. The standards'
+//! weightings and band filters (rust/weighting.rs) run from t = 0 so their
+//! start-up transient is over before the window opens.
 
+use crate::error::Result;
+use crate::params::Params;
 use crate::real::Real;
+use crate::weighting::{iso10816_zone, Weighted, ISO10816_BANDS, ISO10816_BAND_LO, ISO10816_ZONES};
+
+/// A scenario's `[metrics]` settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MetricConfig {
+    /// ISO 10816-3 zone boundaries A/B, B/C, C/D (mm/s) of its group and support.
+    pub zones: [f64; 3],
+    /// Lower edge of the ISO 10816 velocity band (Hz).
+    pub v_lo: f64,
+}
+
+impl MetricConfig {
+    pub fn from_params(p: &Params) -> Result<Self> {
+        let band = p.pick("metrics.iso10816_band")?;
+        let b = ISO10816_BANDS.iter().position(|x| *x == band).unwrap_or(0);
+        let group = p.get("metrics.iso10816_group")? as usize;
+        let rigid = p.pick("metrics.iso10816_support")? == "rigid";
+        Ok(MetricConfig {
+            zones: ISO10816_ZONES[group.clamp(1, 2) - 1][usize::from(!rigid)],
+            v_lo: ISO10816_BAND_LO[b],
+        })
+    }
+}
 
 /// Metric columns, in output order.
-pub const METRIC_NAMES: [&str; 14] = [
+pub const METRIC_NAMES: [&str; 25] = [
     "z2_peak",
     "z2_rms",
     "z2_abs_integral",
@@ -19,11 +46,53 @@ pub const METRIC_NAMES: [&str; 14] = [
     "cmd_mean",
     "saturation_fraction",
     "contact_loss_fraction",
+    "f1_rms",
+    "f1_peak",
+    "force_transmissibility",
+    "transmissibility_db",
+    "v2_rms_iso10816",
+    "iso10816_zone",
+    "a2_wk_rms",
+    "a2_wd_rms",
+    "vdv",
+    "crest_factor",
+    "mtvv",
 ];
 
 /// Units of each metric, for the Arrow field metadata.
-pub const METRIC_UNITS: [&str; 14] = [
-    "m", "m", "m*s", "m/s", "m/s^2", "m/s^2", "m", "m", "1", "N", "J", "command", "1", "1",
+pub const METRIC_UNITS: [&str; 25] = [
+    "m", "m", "m*s", "m/s", "m/s^2", "m/s^2", "m", "m", "1", "N", "J", "command", "1", "1", "N",
+    "N", "1", "dB", "m/s", "zone", "m/s^2", "m/s^2", "m/s^1.75", "1", "m/s^2",
+];
+
+/// One-line definition of each metric (the README's metric table; Arrow
+/// field metadata `definition`).
+pub const METRIC_DEFINITIONS: [&str; 25] = [
+    "max |z2|",
+    "RMS of z2",
+    "sum |z2|*dt (total displacement)",
+    "RMS of v2",
+    "RMS of a2",
+    "max |a2|",
+    "max |z2 - z1| (the damper's stroke)",
+    "RMS of the base motion z0",
+    "z2_rms / z0_rms (NaN when z0_rms = 0)",
+    "max |f2|, element 2's dynamic force (spring + damper)",
+    "sum f_d*(v2 - v1)*dt, damper force times stroke rate",
+    "mean damper command",
+    "share of points with the command at either range limit",
+    "share of points with either element lifted off",
+    "RMS of f1, element 1's dynamic force into the foundation (spring + damper)",
+    "max |f1|",
+    "steady-state amplitude of f1 / amplitude of the applied [force] (quadrature demodulation over the last whole periods; NaN without a single-tone force)",
+    "20*log10(force_transmissibility)",
+    "RMS of v2 band-limited to 10-1000 Hz (metrics.iso10816_band: 2-1000 Hz), ISO 10816-3",
+    "ISO 10816-3:2009 evaluation zone of v2_rms_iso10816: 1 = A, 2 = B, 3 = C, 4 = D (metrics.iso10816_group, iso10816_support)",
+    "RMS of a2 weighted by ISO 2631-1 Wk",
+    "RMS of a2 weighted by ISO 2631-1 Wd",
+    "vibration dose value (sum a_wk^4*dt)^(1/4) of the Wk-weighted a2",
+    "max |a_wk| / a2_wk_rms of the Wk-weighted a2",
+    "maximum transient vibration value: max of the 1 s running RMS of the Wk-weighted a2 (NaN for a window under 1 s)",
 ];
 
 pub const N_METRICS: usize = METRIC_NAMES.len();
@@ -59,12 +128,34 @@ pub struct Point<R: Real = f64> {
     pub cmd: R,
     pub saturated: R::Mask,
     pub lifted: R::Mask,
+    /// Element 1's dynamic force.
+    pub f1: R,
+    /// The applied force on m2 and its quadrature (rust/force.rs).
+    pub force: R,
+    pub force_q: R,
+    /// The weighted and band-limited signals at this point.
+    pub weighted: Weighted<R>,
+    /// The step index k.
+    pub step: f64,
+}
+
+/// What the metrics need to know of each lane beyond its points.
+#[derive(Debug, Clone, Copy)]
+pub struct MetricSettings {
+    /// ISO 10816-3 zone boundaries (mm/s).
+    pub zones: [f64; 3],
+    /// Steps [from, to) the transmissibility demodulates over (from = ∞:
+    /// never).
+    pub demod_from: f64,
+    pub demod_to: f64,
+    /// Samples in the running RMS of the MTVV (1 s).
+    pub mtvv_len: usize,
 }
 
 /// The running sums of every metric, one per lane: the metrics' one copy of
 /// their accumulation. Counts are kept as f64 (exact below 2^53) so a lane
 /// block's update stays SIMD.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Accumulator<R: Real> {
     count: u64,
     z2_peak: R,
@@ -80,6 +171,32 @@ pub struct Accumulator<R: Real> {
     cmd_sum: R,
     saturated: R,
     lifted: R,
+    std: Standards<R>,
+}
+
+/// The sums of the force and standards' metrics.
+#[derive(Debug, Clone, Default)]
+struct Standards<R: Real> {
+    f1_sq: R,
+    f1_peak: R,
+    /// Σ f1·F, Σ f1·Q, Σ (F² + Q²) over the demodulation window.
+    dem_f: R,
+    dem_q: R,
+    dem_p: R,
+    demod_from: R,
+    demod_to: R,
+    v_band_sq: R,
+    wk_sq: R,
+    wd_sq: R,
+    wk_4: R,
+    wk_peak: R,
+    /// The last `mtvv_len` values of a_wk², their sum and its maximum.
+    ring: Vec<R>,
+    ring_at: usize,
+    ring_filled: usize,
+    ring_sum: R,
+    ring_max: R,
+    settings: Vec<MetricSettings>,
 }
 
 /// Running maximum as a select; a NaN sample is skipped, as f64::max would.
@@ -89,6 +206,23 @@ fn peak<R: Real>(current: R, sample: R) -> R {
 }
 
 impl<R: Real> Accumulator<R> {
+    /// Empty sums for lanes of these settings (one per lane; every lane's
+    /// `mtvv_len` is the same: one time grid per block).
+    pub fn new(settings: impl Fn(usize) -> MetricSettings) -> Self {
+        let all: Vec<MetricSettings> = (0..R::WIDTH).map(&settings).collect();
+        let len = all[0].mtvv_len.max(1);
+        Accumulator {
+            std: Standards {
+                demod_from: R::from_fn(|l| all[l].demod_from),
+                demod_to: R::from_fn(|l| all[l].demod_to),
+                ring: vec![R::splat(0.0); len],
+                settings: all,
+                ..Standards::default()
+            },
+            ..Accumulator::default()
+        }
+    }
+
     #[inline(always)]
     pub fn record(&mut self, p: &Point<R>) {
         self.count += 1;
@@ -107,11 +241,32 @@ impl<R: Real> Accumulator<R> {
         let (one, zero) = (R::splat(1.0), R::splat(0.0));
         self.saturated = self.saturated + R::select(p.saturated, one, zero);
         self.lifted = self.lifted + R::select(p.lifted, one, zero);
+        self.std.record(p);
     }
 
     /// Lane l's sums.
     pub fn lane(&self, l: usize) -> Metrics {
+        let st = &self.std;
+        let set = st.settings[l];
         Metrics {
+            std: LaneStandards {
+                f1_sq: st.f1_sq.lane(l),
+                f1_peak: st.f1_peak.lane(l),
+                dem_f: st.dem_f.lane(l),
+                dem_q: st.dem_q.lane(l),
+                dem_p: st.dem_p.lane(l),
+                v_band_sq: st.v_band_sq.lane(l),
+                wk_sq: st.wk_sq.lane(l),
+                wd_sq: st.wd_sq.lane(l),
+                wk_4: st.wk_4.lane(l),
+                wk_peak: st.wk_peak.lane(l),
+                mtvv_sum: if st.ring_filled >= set.mtvv_len {
+                    st.ring_max.lane(l)
+                } else {
+                    f64::NAN
+                },
+                settings: Some(set),
+            },
             count: self.count,
             z2_peak: self.z2_peak.lane(l),
             z2_sq: self.z2_sq.lane(l),
@@ -130,8 +285,90 @@ impl<R: Real> Accumulator<R> {
     }
 }
 
+impl<R: Real> Standards<R> {
+    #[inline(always)]
+    fn record(&mut self, p: &Point<R>) {
+        self.f1_sq = p.f1.mul_add(p.f1, self.f1_sq);
+        self.f1_peak = peak(self.f1_peak, p.f1.abs());
+        let k = R::splat(p.step);
+        let inside = k.ge(self.demod_from) & k.lt(self.demod_to);
+        let fq = p.force.mul_add(p.force, p.force_q * p.force_q);
+        self.dem_f = R::select(inside, p.f1.mul_add(p.force, self.dem_f), self.dem_f);
+        self.dem_q = R::select(inside, p.f1.mul_add(p.force_q, self.dem_q), self.dem_q);
+        self.dem_p = R::select(inside, self.dem_p + fq, self.dem_p);
+        let w = &p.weighted;
+        self.v_band_sq = w.v_band.mul_add(w.v_band, self.v_band_sq);
+        let wk2 = w.a_wk * w.a_wk;
+        self.wk_sq = self.wk_sq + wk2;
+        self.wd_sq = w.a_wd.mul_add(w.a_wd, self.wd_sq);
+        self.wk_4 = wk2.mul_add(wk2, self.wk_4);
+        self.wk_peak = peak(self.wk_peak, w.a_wk.abs());
+        // The running sum of the last ring.len() squares.
+        let old = self.ring[self.ring_at];
+        self.ring[self.ring_at] = wk2;
+        self.ring_at = (self.ring_at + 1) % self.ring.len();
+        self.ring_sum = (self.ring_sum + wk2) - old;
+        self.ring_filled += 1;
+        if self.ring_filled >= self.ring.len() {
+            self.ring_max = peak(self.ring_max, self.ring_sum);
+        }
+    }
+}
+
+/// One lane's sums of the force and standards' metrics.
+#[derive(Debug, Clone, Default)]
+struct LaneStandards {
+    f1_sq: f64,
+    f1_peak: f64,
+    dem_f: f64,
+    dem_q: f64,
+    dem_p: f64,
+    v_band_sq: f64,
+    wk_sq: f64,
+    wd_sq: f64,
+    wk_4: f64,
+    wk_peak: f64,
+    /// Largest sum of a_wk² over mtvv_len samples (NaN: never that many).
+    mtvv_sum: f64,
+    settings: Option<MetricSettings>,
+}
+
+impl LaneStandards {
+    fn finish(&self, n: f64, dt: f64) -> [f64; 11] {
+        let Some(set) = self.settings else {
+            return [f64::NAN; 11];
+        };
+        let t = 2.0 * self.dem_f.hypot(self.dem_q) / self.dem_p;
+        let t = if self.dem_p > 0.0 { t } else { f64::NAN };
+        let v_band = (self.v_band_sq / n).sqrt();
+        let wk_rms = (self.wk_sq / n).sqrt();
+        [
+            (self.f1_sq / n).sqrt(),
+            self.f1_peak,
+            t,
+            20.0 * t.log10(),
+            v_band,
+            iso10816_zone(v_band, &set.zones),
+            wk_rms,
+            (self.wd_sq / n).sqrt(),
+            (self.wk_4 * dt).sqrt().sqrt(),
+            if wk_rms > 0.0 {
+                self.wk_peak / wk_rms
+            } else {
+                f64::NAN
+            },
+            if self.mtvv_sum.is_nan() {
+                f64::NAN
+            } else {
+                (self.mtvv_sum.max(0.0) / set.mtvv_len as f64).sqrt()
+            },
+        ]
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct Metrics {
+    std: LaneStandards,
     count: u64,
     z2_peak: f64,
     z2_sq: f64,
@@ -162,6 +399,8 @@ impl Metrics {
         let n = self.count as f64;
         let z2_rms = (self.z2_sq / n).sqrt();
         let z0_rms = (self.z0_sq / n).sqrt();
+        let [f1_rms, f1_peak, ft, ft_db, v_band, zone, wk, wd, vdv, crest, mtvv] =
+            self.std.finish(n, dt);
         [
             self.z2_peak,
             z2_rms,
@@ -181,6 +420,17 @@ impl Metrics {
             self.cmd_sum / n,
             self.saturated as f64 / n,
             self.lifted as f64 / n,
+            f1_rms,
+            f1_peak,
+            ft,
+            ft_db,
+            v_band,
+            zone,
+            wk,
+            wd,
+            vdv,
+            crest,
+            mtvv,
         ]
     }
 }

@@ -145,12 +145,17 @@ pub struct StageInput {
     pub z0: f64,
     pub v0: f64,
     pub cmd: f64,
+    /// The force on m2 (README "Forces on the machine").
+    pub force: f64,
 }
 
 /// What the metrics and traces need at one point, beyond the state.
 #[derive(Debug, Clone, Copy)]
 pub struct Outputs<R: Real = f64> {
     pub a2: R,
+    /// Element 1's dynamic force (spring + damper) into the foundation, its
+    /// zero-dynamic value C1·δ1 when lifted off.
+    pub f1: R,
     /// Element 2's force (spring + damper), zero-dynamic value C2·δ2 when lifted off.
     pub f2: R,
     /// The damper's force (0 when element 2 carries nothing).
@@ -174,7 +179,14 @@ impl Mount {
         let c = MountConsts::<f64>::gather(|_| self);
         let xs: [f64; STATE_LEN] = (*x).into();
         let mut d = [0.0; STATE_LEN];
-        let out = c.eval(&xs, u.z0, u.v0, u.cmd, &mut d);
+        let out = c.eval(
+            &xs,
+            u.z0,
+            u.v0,
+            u.cmd,
+            (u.force != 0.0).then_some(u.force),
+            &mut d,
+        );
         *dx = State::from(d);
         out
     }
@@ -251,7 +263,9 @@ impl<R: Real> MountConsts<R> {
 
     /// The mount's derivative and point outputs: the model's one copy of
     /// its forces. `N` state components are live (4: positions and
-    /// velocities, 5: and the lag, [`STATE_LEN`]: and Bouc–Wen's states).
+    /// velocities, 5: and the lag, [`STATE_LEN`]: and Bouc–Wen's states);
+    /// `force`: the force on m2, None for a mount without one (kept apart
+    /// so such a mount computes exactly the operations it always did).
     #[inline(always)]
     pub fn eval<const N: usize>(
         &self,
@@ -259,6 +273,7 @@ impl<R: Real> MountConsts<R> {
         z0: R,
         v0: R,
         cmd: R,
+        force: Option<R>,
         dx: &mut [R; N],
     ) -> Outputs<R> {
         let p = &self.plant;
@@ -277,13 +292,17 @@ impl<R: Real> MountConsts<R> {
         let damper_force = R::select(lifted2, R::splat(0.0), fd);
         // (f2 − f1) or (−f2 − f1), each rounded once, as one fused op.
         let a1 = p.sgn2.mul_add(f2, -f1) * p.inv_m1;
-        let a2 = -f2 * p.inv_m2;
+        let a2 = match force {
+            None => -f2 * p.inv_m2,
+            Some(fm) => (fm - f2) * p.inv_m2,
+        };
         dx[Z1] = x[V1];
         dx[V1] = a1;
         dx[Z2] = x[V2];
         dx[V2] = a2;
         Outputs {
             a2,
+            f1,
             f2,
             damper_force,
             effective_cmd,

@@ -220,6 +220,7 @@ fn schema_py(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         sd.set_item("name", s.name)?;
         sd.set_item("selector", s.selector)?;
         sd.set_item("in_case", s.in_case)?;
+        sd.set_item("optional", s.optional)?;
         sd.set_item("doc", s.doc)?;
         sd.set_item("keys", keys)?;
         sections.append(sd)?;
@@ -236,6 +237,7 @@ fn schema_py(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     out.set_item("sections", sections)?;
     out.set_item("presets", presets)?;
     out.set_item("recorded_columns", schema::RECORDED_COLUMNS.to_vec())?;
+    out.set_item("force_columns", crate::force::FORCE_COLUMNS.to_vec())?;
     let measure = PyDict::new(py);
     for (k, u) in schema::MEASURE_UNITS {
         measure.set_item(*k, *u)?;

@@ -9,6 +9,7 @@ use rand_core::SeedableRng;
 /// Stream numbers: one per consumer of randomness.
 pub const STREAM_DISTURBANCE: u64 = 1;
 pub const STREAM_SENSOR_NOISE: u64 = 2;
+pub const STREAM_FORCE: u64 = 3;
 
 pub fn keyed(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -6,8 +6,9 @@ use crate::controller::{Controller, Law};
 use crate::damper::{Damper, DamperModel};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
+use crate::force::Force;
 use crate::kernel;
-use crate::metrics::{Status, N_METRICS};
+use crate::metrics::{MetricConfig, Status, N_METRICS};
 use crate::model::{Mount, Plant, State, STATE_LEN, V1, V2, Z1, Z2};
 use crate::params::Params;
 use crate::stability::check_damped_step;
@@ -68,6 +69,8 @@ pub struct Scenario {
     pub mount: Mount,
     pub controller: Controller,
     pub disturbance: Disturbance,
+    pub force: Force,
+    pub metrics: MetricConfig,
     pub dt: f64,
     pub n_steps: usize,
     pub substeps: usize,
@@ -116,6 +119,8 @@ impl Scenario {
             check_damped_step(plant, &held, dt)?;
         }
         let disturbance = Disturbance::from_params(p, seed)?;
+        let force = Force::from_params(p, seed)?;
+        let metrics = MetricConfig::from_params(p)?;
         let mut x0 = State::zeros();
         for (i, key) in ["z1", "v1", "z2", "v2"].iter().enumerate() {
             x0[[Z1, V1, Z2, V2][i]] = p.get(&format!("run.initial_state.{key}"))?;
@@ -124,6 +129,8 @@ impl Scenario {
             mount,
             controller,
             disturbance,
+            force,
+            metrics,
             dt,
             n_steps: n as usize,
             substeps,

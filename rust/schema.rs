@@ -12,6 +12,8 @@
 
 use crate::damper::BOUC_WEN_PRESETS;
 use crate::disturbance::{DEFAULT_N_COMPONENTS, KINDS, MAX_N_COMPONENTS};
+use crate::force::{FORCE_COLUMNS, FORCE_KINDS};
+use crate::weighting::{ISO10816_BANDS, ISO10816_SUPPORTS};
 
 /// What a key holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -274,6 +276,9 @@ pub struct Section {
     pub selector: Option<&'static str>,
     /// Whether a `[[case]]` may set it (`[run]` is global).
     pub in_case: bool,
+    /// A section a config may leave out: its defaults apply, and a config
+    /// without it resolves (and hashes) as before the section existed.
+    pub optional: bool,
     pub doc: &'static str,
     pub keys: &'static [Key],
 }
@@ -456,11 +461,37 @@ const DISTURBANCE: &[Key] = &[
         .only(&["recorded"]),
 ];
 
+// One row per key: a table, kept as written.
+#[rustfmt::skip]
+const FORCE: &[Key] = &[
+    choice("kind", &FORCE_KINDS, Default::Text("none"), "force F(t) on m2, up positive (beside any [disturbance])"),
+    num("me", NON_NEGATIVE, req(), "kg*m", "unbalance: mass times eccentricity").only(&["unbalance"]),
+    num("f_start", NON_NEGATIVE, req(), "Hz", "rotor speed at t = 0").only(&["unbalance"]),
+    num("f_end", NON_NEGATIVE, req(), "Hz", "rotor speed reached at t = ramp, then held").only(&["unbalance"]),
+    num("ramp", NON_NEGATIVE, dflt(0.0), "s", "run-up time (linear in speed; 0: f_end from the start)").only(&["unbalance"]),
+    num("amplitude", NON_NEGATIVE, req(), "N", "force amplitude").only(&["harmonic"]),
+    num("freq_hz", POSITIVE, req(), "Hz", "frequency").only(&["harmonic"]),
+    num("phase", PHASE, dflt(0.0), "rad", "phase, or \"random\": uniform in [0, 2*pi)").only(&["unbalance", "harmonic"]),
+    num("path", FINITE, req(), "", "CSV/Parquet file with columns t, f (N)")
+        .typed(Type::Path)
+        .only(&["recorded"]),
+];
+
+// One row per key: a table, kept as written.
+#[rustfmt::skip]
+const METRICS: &[Key] = &[
+    choice("iso10816_band", &ISO10816_BANDS, Default::Text("10-1000"), "band (Hz) of v2_rms_iso10816: 10-1000, or 2-1000 for slow machines"),
+    num("iso10816_group", between(1.0, 2.0), dflt(2.0), "", "ISO 10816-3 machine group: 1 large (> 300 kW), 2 medium (15-300 kW)")
+        .typed(Type::Integer),
+    choice("iso10816_support", &ISO10816_SUPPORTS, Default::Text("flexible"), "ISO 10816-3 support class: rigid or flexible (a resilient mount is flexible)"),
+];
+
 pub static SECTIONS: &[Section] = &[
     Section {
         name: "run",
         selector: None,
         in_case: false,
+        optional: false,
         doc: "the run: time grid, seeds, output (global, not in a case)",
         keys: RUN,
     },
@@ -468,6 +499,7 @@ pub static SECTIONS: &[Section] = &[
         name: "plant",
         selector: None,
         in_case: true,
+        optional: false,
         doc: "the two-mass mount",
         keys: PLANT,
     },
@@ -475,6 +507,7 @@ pub static SECTIONS: &[Section] = &[
         name: "damper",
         selector: Some("model"),
         in_case: true,
+        optional: false,
         doc: "the MR damper in element 2",
         keys: DAMPER,
     },
@@ -482,6 +515,7 @@ pub static SECTIONS: &[Section] = &[
         name: "controller",
         selector: Some("law"),
         in_case: true,
+        optional: false,
         doc: "the control law commanding the damper",
         keys: CONTROLLER,
     },
@@ -489,8 +523,25 @@ pub static SECTIONS: &[Section] = &[
         name: "disturbance",
         selector: Some("kind"),
         in_case: true,
+        optional: false,
         doc: "the base motion",
         keys: DISTURBANCE,
+    },
+    Section {
+        name: "force",
+        selector: Some("kind"),
+        in_case: true,
+        optional: true,
+        doc: "a force on the machine (m2) itself",
+        keys: FORCE,
+    },
+    Section {
+        name: "metrics",
+        selector: None,
+        in_case: true,
+        optional: true,
+        doc: "settings of the standards' metrics (ISO 10816-3)",
+        keys: METRICS,
     },
 ];
 
@@ -533,6 +584,9 @@ pub fn is_known(dotted: &str) -> bool {
         || dotted
             .strip_prefix("disturbance.")
             .is_some_and(|c| RECORDED_COLUMNS.contains(&c))
+        || dotted
+            .strip_prefix("force.")
+            .is_some_and(|c| FORCE_COLUMNS.contains(&c))
 }
 
 /// Every dotted key of the schema, in table order.

@@ -1,0 +1,328 @@
+//! The standards' filters, as online IIR sections over [`Real`]:
+//!
+//! - ISO 2631-1:1997 Annex A frequency weightings Wk (vertical) and Wd
+//!   (horizontal): band limiting (2nd-order Butterworth high-pass at
+//!   f1 = 0.4 Hz, low-pass at f2 = 100 Hz), the acceleration–velocity
+//!   transition H_t = (1 + s/ω3)/(1 + s/(Q4·ω4) + s²/ω4²), and for Wk the
+//!   upward step H_s = (1 + s/(Q5·ω5) + s²/ω5²)/(1 + s/(Q6·ω6) + s²/ω6²)·(ω5/ω6)²,
+//!   with the standard's Table A.2 constants (below).
+//! - ISO 10816-3:2009 broadband velocity: 2nd-order Butterworth high-pass at
+//!   10 Hz (or 2 Hz, `metrics.iso10816_band`) and low-pass at 1000 Hz, and
+//!   the evaluation zones A–D of its Annex A (Tables A.1, A.2).
+//!
+//! Each analog section is discretised by the bilinear transform
+//! s = (2/dt)·(1 − z⁻¹)/(1 + z⁻¹) (stable at any dt; no prewarping, so
+//! scipy.signal.bilinear gives the same filter) and run in transposed direct
+//! form II.
+
+use crate::real::Real;
+
+/// Values of `metrics.iso10816_band`, and their lower band edges (Hz).
+pub const ISO10816_BANDS: [&str; 2] = ["10-1000", "2-1000"];
+pub const ISO10816_BAND_LO: [f64; 2] = [10.0, 2.0];
+/// Upper band edge of ISO 10816 (Hz).
+pub const ISO10816_BAND_HI: f64 = 1000.0;
+/// Values of `metrics.iso10816_support`.
+pub const ISO10816_SUPPORTS: [&str; 2] = ["rigid", "flexible"];
+
+/// Zone boundaries A/B, B/C, C/D of r.m.s. velocity (mm/s), ISO 10816-3:2009
+/// Annex A: Table A.1 (group 1, large machines 300 kW – 50 MW) and Table A.2
+/// (group 2, medium machines 15 kW – 300 kW), rigid and flexible support.
+pub const ISO10816_ZONES: [[[f64; 3]; 2]; 2] = [
+    // group 1: rigid, flexible
+    [[2.3, 4.5, 7.1], [3.5, 7.1, 11.0]],
+    // group 2: rigid, flexible
+    [[1.4, 2.8, 4.5], [2.3, 4.5, 7.1]],
+];
+
+/// The zone (1 = A … 4 = D) of an r.m.s. velocity v (m/s): the lowest zone
+/// whose upper boundary v stays below; NaN for NaN.
+pub fn iso10816_zone(v: f64, bounds: &[f64; 3]) -> f64 {
+    if v.is_nan() {
+        return f64::NAN;
+    }
+    let mm_s = v * 1e3;
+    1.0 + bounds.iter().filter(|b| mm_s >= **b).count() as f64
+}
+
+/// ISO 2631-1 Table A.2 constants of one weighting (Hz; ∞: stage absent).
+#[derive(Debug, Clone, Copy)]
+pub struct Weighting {
+    pub f1: f64,
+    pub f2: f64,
+    pub f3: f64,
+    pub f4: f64,
+    pub q4: f64,
+    pub f5: f64,
+    pub q5: f64,
+    pub f6: f64,
+    pub q6: f64,
+}
+
+/// Wk: vertical whole-body vibration (z axis, seated/standing/recumbent).
+pub const WK: Weighting = Weighting {
+    f1: 0.4,
+    f2: 100.0,
+    f3: 12.5,
+    f4: 12.5,
+    q4: 0.63,
+    f5: 2.37,
+    q5: 0.91,
+    f6: 3.35,
+    q6: 0.91,
+};
+
+/// Wd: horizontal whole-body vibration (x, y axes); no upward step.
+pub const WD: Weighting = Weighting {
+    f1: 0.4,
+    f2: 100.0,
+    f3: 2.0,
+    f4: 2.0,
+    q4: 0.63,
+    f5: f64::INFINITY,
+    q5: 0.0,
+    f6: f64::INFINITY,
+    q6: 0.0,
+};
+
+/// An analog second-order section (b2·s² + b1·s + b0)/(a2·s² + a1·s + a0).
+#[derive(Debug, Clone, Copy)]
+pub struct Analog {
+    pub b: [f64; 3],
+    pub a: [f64; 3],
+}
+
+fn w(f: f64) -> f64 {
+    std::f64::consts::TAU * f
+}
+
+impl Analog {
+    pub fn highpass(f: f64) -> Self {
+        let w = w(f);
+        Analog {
+            b: [0.0, 0.0, 1.0],
+            a: [w * w, std::f64::consts::SQRT_2 * w, 1.0],
+        }
+    }
+    pub fn lowpass(f: f64) -> Self {
+        let w = w(f);
+        Analog {
+            b: [w * w, 0.0, 0.0],
+            a: [w * w, std::f64::consts::SQRT_2 * w, 1.0],
+        }
+    }
+    /// ISO 2631-1's acceleration–velocity transition.
+    pub fn transition(f3: f64, f4: f64, q4: f64) -> Self {
+        let (w3, w4) = (w(f3), w(f4));
+        Analog {
+            b: [1.0, 1.0 / w3, 0.0],
+            a: [1.0, 1.0 / (q4 * w4), 1.0 / (w4 * w4)],
+        }
+    }
+    /// ISO 2631-1's upward step.
+    pub fn step(f5: f64, q5: f64, f6: f64, q6: f64) -> Self {
+        let (w5, w6) = (w(f5), w(f6));
+        let g = (w5 / w6) * (w5 / w6);
+        Analog {
+            b: [g, g / (q5 * w5), g / (w5 * w5)],
+            a: [1.0, 1.0 / (q6 * w6), 1.0 / (w6 * w6)],
+        }
+    }
+
+    /// |H(j·2πf)|.
+    pub fn magnitude(&self, f: f64) -> f64 {
+        let x = w(f);
+        let (nr, ni) = (self.b[0] - self.b[2] * x * x, self.b[1] * x);
+        let (dr, di) = (self.a[0] - self.a[2] * x * x, self.a[1] * x);
+        ((nr * nr + ni * ni) / (dr * dr + di * di)).sqrt()
+    }
+
+    /// The bilinear transform at step dt.
+    pub fn discretise(&self, dt: f64) -> Biquad {
+        let k = 2.0 / dt;
+        let k2 = k * k;
+        let [b0, b1, b2] = self.b;
+        let [a0, a1, a2] = self.a;
+        let n0 = b2 * k2 + b1 * k + b0;
+        let n1 = 2.0 * (b0 - b2 * k2);
+        let n2 = b2 * k2 - b1 * k + b0;
+        let d0 = a2 * k2 + a1 * k + a0;
+        let d1 = 2.0 * (a0 - a2 * k2);
+        let d2 = a2 * k2 - a1 * k + a0;
+        Biquad {
+            b: [n0 / d0, n1 / d0, n2 / d0],
+            a: [d1 / d0, d2 / d0],
+        }
+    }
+}
+
+/// The analog sections of a weighting, in order.
+pub fn sections(wt: &Weighting) -> Vec<Analog> {
+    let mut out = vec![
+        Analog::highpass(wt.f1),
+        Analog::lowpass(wt.f2),
+        Analog::transition(wt.f3, wt.f4, wt.q4),
+    ];
+    if wt.f5.is_finite() {
+        out.push(Analog::step(wt.f5, wt.q5, wt.f6, wt.q6));
+    }
+    out
+}
+
+/// A digital second-order section y = (b0 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²) x.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Biquad {
+    pub b: [f64; 3],
+    pub a: [f64; 2],
+}
+
+/// A section's coefficients, one per lane, and its two delay states.
+#[derive(Debug, Clone, Copy)]
+pub struct Section<R: Real> {
+    b0: R,
+    b1: R,
+    b2: R,
+    a1: R,
+    a2: R,
+    s1: R,
+    s2: R,
+}
+
+impl<R: Real> Section<R> {
+    pub fn gather(c: impl Fn(usize) -> Biquad) -> Self {
+        let zero = R::splat(0.0);
+        Section {
+            b0: R::from_fn(|l| c(l).b[0]),
+            b1: R::from_fn(|l| c(l).b[1]),
+            b2: R::from_fn(|l| c(l).b[2]),
+            a1: R::from_fn(|l| c(l).a[0]),
+            a2: R::from_fn(|l| c(l).a[1]),
+            s1: zero,
+            s2: zero,
+        }
+    }
+
+    /// One sample through the section (transposed direct form II).
+    #[inline(always)]
+    pub fn step(&mut self, x: R) -> R {
+        let y = self.b0.mul_add(x, self.s1);
+        self.s1 = self.b1.mul_add(x, self.s2) - self.a1 * y;
+        self.s2 = self.b2 * x - self.a2 * y;
+        y
+    }
+}
+
+/// The weightings and band filters the metrics run: band limiting shared by
+/// Wk and Wd, their own transition (and step) sections, and the ISO 10816
+/// velocity band.
+#[derive(Debug, Clone, Copy)]
+pub struct Filters<R: Real> {
+    band_hp: Section<R>,
+    band_lp: Section<R>,
+    wk_t: Section<R>,
+    wk_s: Section<R>,
+    wd_t: Section<R>,
+    v_hp: Section<R>,
+    v_lp: Section<R>,
+}
+
+/// One step's weighted signals.
+#[derive(Debug, Clone, Copy)]
+pub struct Weighted<R: Real> {
+    pub a_wk: R,
+    pub a_wd: R,
+    pub v_band: R,
+}
+
+impl<R: Real> Filters<R> {
+    /// The filters at step dt; lane l's ISO 10816 lower band edge `v_lo(l)`.
+    pub fn new(dt: f64, v_lo: impl Fn(usize) -> f64) -> Self {
+        let at = |a: Analog| Section::gather(|_| a.discretise(dt));
+        Filters {
+            band_hp: at(Analog::highpass(WK.f1)),
+            band_lp: at(Analog::lowpass(WK.f2)),
+            wk_t: at(Analog::transition(WK.f3, WK.f4, WK.q4)),
+            wk_s: at(Analog::step(WK.f5, WK.q5, WK.f6, WK.q6)),
+            wd_t: at(Analog::transition(WD.f3, WD.f4, WD.q4)),
+            v_hp: Section::gather(|l| Analog::highpass(v_lo(l)).discretise(dt)),
+            v_lp: at(Analog::lowpass(ISO10816_BAND_HI)),
+        }
+    }
+
+    /// One sample of m2's acceleration and velocity through every filter.
+    #[inline(always)]
+    pub fn step(&mut self, a2: R, v2: R) -> Weighted<R> {
+        let band = self.band_lp.step(self.band_hp.step(a2));
+        let a_wk = self.wk_s.step(self.wk_t.step(band));
+        let a_wd = self.wd_t.step(band);
+        let v_band = self.v_lp.step(self.v_hp.step(v2));
+        Weighted { a_wk, a_wd, v_band }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Steady-state gain of a cascade of sections at f, measured by running a
+    /// unit sine through them (the online filter itself) and comparing RMS
+    /// over whole periods after the transient.
+    fn measured_gain(sections: &[Analog], f: f64, dt: f64) -> f64 {
+        let mut secs: Vec<Section<f64>> = sections
+            .iter()
+            .map(|a| Section::gather(|_| a.discretise(dt)))
+            .collect();
+        // 30 s of transient (0.4 Hz corner), then 100 periods... at least 10 s.
+        let settle = (30.0 / dt) as usize;
+        let periods = (10.0 * f).ceil().max(100.0);
+        let n = (periods / (f * dt)).round() as usize;
+        let (mut sy, mut sx) = (0.0, 0.0);
+        for k in 0..settle + n {
+            let x = (std::f64::consts::TAU * f * k as f64 * dt).sin();
+            let mut y = x;
+            for s in secs.iter_mut() {
+                y = s.step(y);
+            }
+            if k >= settle {
+                sy += y * y;
+                sx += x * x;
+            }
+        }
+        (sy / sx).sqrt()
+    }
+
+    #[test]
+    fn wk_and_wd_match_the_tables_of_iso_2631_1() {
+        // ISO 2631-1:1997 Table 3 (weighting factors x 1000):
+        // Wk 1 Hz 482, 4 Hz 967, 8 Hz 1036, 16 Hz 768.6 ≈ 769;
+        // Wd 1 Hz 1011, 2 Hz 890, 8 Hz 253.
+        let dt = 1e-4;
+        let wk = sections(&WK);
+        let wd = sections(&WD);
+        let cases = [
+            (&wk, 1.0, 0.482),
+            (&wk, 4.0, 0.967),
+            (&wk, 8.0, 1.036),
+            (&wk, 16.0, 0.769),
+            (&wd, 1.0, 1.011),
+            (&wd, 2.0, 0.890),
+            (&wd, 8.0, 0.253),
+        ];
+        for (secs, f, want) in cases {
+            let got = measured_gain(secs, f, dt);
+            let err = (got - want).abs() / want;
+            // Measured: at most 1.1e-3 (the tables' three-digit rounding).
+            assert!(err < 2e-3, "{f} Hz: {got} vs {want} ({err:e})");
+        }
+    }
+
+    #[test]
+    fn zones_follow_the_boundaries() {
+        let b = &ISO10816_ZONES[1][1];
+        assert_eq!(iso10816_zone(2.2e-3, b), 1.0);
+        assert_eq!(iso10816_zone(2.3e-3, b), 2.0);
+        assert_eq!(iso10816_zone(5.0e-3, b), 3.0);
+        assert_eq!(iso10816_zone(7.1e-3, b), 4.0);
+        assert!(iso10816_zone(f64::NAN, b).is_nan());
+    }
+}
