@@ -34,6 +34,8 @@ pub use params::Params;
 pub use scenario::{simulate, Scenario, SimResult};
 
 #[cfg(test)]
+mod force_tests;
+#[cfg(test)]
 mod lane_matrix_tests;
 #[cfg(test)]
 pub(crate) mod physics_tests;

@@ -311,7 +311,7 @@ mod tests {
         for (secs, f, want) in cases {
             let got = measured_gain(secs, f, dt);
             let err = (got - want).abs() / want;
-            // Measured: at most 1.1e-3 (the tables' three-digit rounding).
+            // Measured: at most 9.8e-4 (Wk at 1 Hz; the tables round to three digits).
             assert!(err < 2e-3, "{f} Hz: {got} vs {want} ({err:e})");
         }
     }
