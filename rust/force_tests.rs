@@ -48,13 +48,13 @@ fn shaken(f: f64) -> Params {
 fn analytic_transmissibility(f: f64) -> f64 {
     use num_complex_free::C;
     let s = C(0.0, TAU * f);
-    let d1 = s.mul(s).scale(M1).add(s.scale(B1 + B2)).add(C(C1 + C2, 0.0));
-    let k2 = s.scale(B2).add(C(C2, 0.0));
-    let d2 = s
+    let d1 = s
         .mul(s)
-        .scale(M2)
-        .add(k2)
-        .sub(k2.mul(k2).div(d1));
+        .scale(M1)
+        .add(s.scale(B1 + B2))
+        .add(C(C1 + C2, 0.0));
+    let k2 = s.scale(B2).add(C(C2, 0.0));
+    let d2 = s.mul(s).scale(M2).add(k2).sub(k2.mul(k2).div(d1));
     let z2 = C(1.0, 0.0).div(d2);
     let z1 = k2.mul(z2).div(d1);
     C(C1, 0.0).add(s.scale(B1)).mul(z1).abs()
@@ -137,14 +137,20 @@ fn the_unbalance_force_is_me_omega_squared_at_the_integrated_phase() {
     };
     for t in [0.0, 0.37, 1.0, 1.999, 2.0, 2.5, 7.3] {
         let (f_hz, revs) = if t < ramp {
-            (fa + (fb - fa) * t / ramp, fa * t + (fb - fa) * t * t / (2.0 * ramp))
+            (
+                fa + (fb - fa) * t / ramp,
+                fa * t + (fb - fa) * t * t / (2.0 * ramp),
+            )
         } else {
             (fb, (fa + fb) * ramp / 2.0 + fb * (t - ramp))
         };
         let w = 2.0 * PI * f_hz;
         let want = me * w * w * (2.0 * PI * revs + ph).sin();
         let (got, q) = force.eval(t);
-        assert!((got - want).abs() < 1e-9 * me * w * w, "t = {t}: {got} vs {want}");
+        assert!(
+            (got - want).abs() < 1e-9 * me * w * w,
+            "t = {t}: {got} vs {want}"
+        );
         // The quadrature has the same amplitude.
         assert!((got.hypot(q) - me * w * w).abs() < 1e-9 * me * w * w);
     }
@@ -231,7 +237,11 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
     let vdv = amp * (3.0 * t_end / 8.0f64).powf(0.25);
     // Measured: 3.9e-15 (vdv), 1.1e-14 (crest), 9.1e-16 (mtvv), 5.6e-15
     // (rms) relative: whole periods of 2500 samples each, summation order.
-    assert!((get("vdv") - vdv).abs() / vdv < 4e-14, "{} vs {vdv}", get("vdv"));
+    assert!(
+        (get("vdv") - vdv).abs() / vdv < 4e-14,
+        "{} vs {vdv}",
+        get("vdv")
+    );
     assert!((get("crest_factor") - SQRT_2).abs() < 1.1e-13);
     assert!((get("mtvv") - amp / SQRT_2).abs() / amp < 1e-14);
     assert!((get("a2_wk_rms") - amp / SQRT_2).abs() / amp < 5.6e-14);

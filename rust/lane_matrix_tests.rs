@@ -170,6 +170,85 @@ const SWITCHING_LAWS: [&str; 6] = [
     "pdd-k",
 ];
 
+/// Forces on m2, added after the golden file was recorded: checked lane
+/// against width 1 only.
+const FORCES: [&str; 3] = ["harmonic", "unbalance", "recorded"];
+
+fn force(p: Params, name: &str) -> Params {
+    let p = p.with_opt("force.kind", name);
+    match name {
+        "harmonic" => p
+            .with("force.amplitude", 800.0)
+            .with("force.freq_hz", 23.0)
+            .with_opt("force.phase", "random"),
+        "unbalance" => p
+            .with("force.me", 0.05)
+            .with("force.f_start", 5.0)
+            .with("force.f_end", 40.0)
+            .with("force.ramp", 0.02)
+            .with_opt("force.phase", "random"),
+        "recorded" => {
+            let t: Vec<f64> = (0..50).map(|i| i as f64 * 1.1e-3).collect();
+            let f: Vec<f64> = t.iter().map(|t| 600.0 * (150.0 * t).cos()).collect();
+            p.with_array("force.t", t).with_array("force.f", f)
+        }
+        _ => unreachable!("{name}"),
+    }
+}
+
+/// The force cases: each force under a passive and a sampled, delayed,
+/// noisy law, every damper and contact,
+/// on a harmonic and a random foundation; the 2-1000 Hz ISO 10816 band and
+/// rigid group-1 zones on some.
+fn force_cases() -> Vec<(String, Params)> {
+    let laws = ["passive", "hybrid-rate-delay-noise"];
+    let mut out = Vec::new();
+    for (i, (name, p)) in cases_of(&laws)
+        .into_iter()
+        .filter(|(n, _)| n.contains("/harmonic/") || n.contains("/band-limited-noise/"))
+        .enumerate()
+    {
+        for f in FORCES {
+            let mut q = force(p.clone(), f);
+            if (i + f.len()) % 3 == 0 {
+                q = q
+                    .with_opt("metrics.iso10816_band", "2-1000")
+                    .with_opt("metrics.iso10816_support", "rigid")
+                    .with("metrics.iso10816_group", 1.0);
+            }
+            out.push((format!("{name}/force-{f}"), q));
+        }
+    }
+    out
+}
+
+#[test]
+fn force_cases_batch_equals_simulate_on_every_case_and_isa() {
+    let cases = force_cases();
+    // Two laws on four dampers, two disturbances, two contacts, three forces.
+    assert_eq!(cases.len(), 2 * 4 * 2 * 2 * 3);
+    assert_batch_equals_simulate(&cases);
+}
+
+#[test]
+fn a_long_force_case_batch_equals_simulate_with_every_metric_finite() {
+    // Over 1 s of window, so the MTVV and the transmissibility are numbers.
+    let p = force(reference(), "harmonic")
+        .with("run.t_end", 1.3)
+        .with("run.t_start_metrics", 0.2)
+        .with_opt("controller.law", "skyhook")
+        .with("controller.c_sky", 8e3);
+    let rows = simulate_case(&p);
+    for row in &rows {
+        for (j, bits) in row[..N_METRICS].iter().enumerate() {
+            let v = f64::from_bits(*bits);
+            // z0 moves: every metric is defined.
+            assert!(v.is_finite(), "{} = {v}", crate::metrics::METRIC_NAMES[j]);
+        }
+    }
+    assert_batch_equals_simulate(&[("long".into(), p)]);
+}
+
 /// Every case's name and base parameters.
 fn cases() -> Vec<(String, Params)> {
     cases_of(&LAWS)
@@ -217,7 +296,13 @@ fn variation(i: usize) -> (f64, u64) {
 fn scenario_params(p: &Params, i: usize) -> Params {
     let (scale, _) = variation(i);
     let mut q = p.clone();
-    for key in ["controller.kp", "controller.c_sky", "controller.command"] {
+    for key in [
+        "controller.kp",
+        "controller.c_sky",
+        "controller.command",
+        "force.amplitude",
+        "force.me",
+    ] {
         if let Some(v) = p.nums.get(key) {
             q.set(key, v * scale);
         }
@@ -323,7 +408,19 @@ fn batch_case(p: &Params, fast: bool) -> BatchOutput {
         .map(|i| scenario_params(p, i).nums["controller.command"])
         .collect();
     let seeds: Vec<u64> = (0..PER_CASE).map(|i| variation(i).1).collect();
+    let column = |key: &str| -> Vec<f64> {
+        (0..PER_CASE)
+            .map(|i| scenario_params(p, i).nums.get(key).copied().unwrap_or(0.0))
+            .collect()
+    };
+    let (amp, me) = (column("force.amplitude"), column("force.me"));
     let mut cols: Vec<(&str, &[f64])> = vec![("controller.command", &cmd)];
+    if p.nums.contains_key("force.amplitude") {
+        cols.push(("force.amplitude", &amp));
+    }
+    if p.nums.contains_key("force.me") {
+        cols.push(("force.me", &me));
+    }
     if p.nums.contains_key("controller.kp") {
         cols.push(("controller.kp", &kp));
     }
