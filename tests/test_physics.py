@@ -4,6 +4,8 @@ nonlinear (contact-loss) model, RK4's order, energy, statistics."""
 
 from __future__ import annotations
 
+import math
+
 import mrsweep
 import numpy as np
 import pytest
@@ -273,10 +275,74 @@ def test_every_metric_is_its_definition_on_the_recorded_trace():
         "saturation_fraction": sat.mean(),
         "contact_loss_fraction": lifted.mean(),
     }
+    # Element 1's force into the foundation; C1·δ1 while lifted off.
+    s1, r1 = w["z1"] - w["z0"], w["v1"] - w["v0"]
+    f1 = np.where(s1 > d1, 2e6 * d1, 2e6 * s1 + 2e3 * r1)
+    want["f1_rms"] = rms(f1)
+    want["f1_peak"] = np.abs(f1).max()
+    # No [force]: no transmissibility.
+    want["force_transmissibility"] = want["transmissibility_db"] = math.nan
+    standards = _standards_from_trace(tr, dt, round(t_start / dt))
+    want.update(standards)
     assert set(want) == set(mrsweep.METRIC_NAMES)
     for name, value in want.items():
+        if name in standards:
+            continue
         # Measured: at most 2.1e-15 relative (summation order, fused multiply-adds).
-        assert m[name] == pytest.approx(value, rel=2e-14), name
+        assert m[name] == pytest.approx(value, rel=2e-14, nan_ok=True), name
+    for name, value in standards.items():
+        # Measured: at most 9.7e-11 relative (crest_factor; scipy's bilinear
+        # rounds its coefficients otherwise, and the 0.4 Hz poles sit near z = 1).
+        assert m[name] == pytest.approx(value, rel=9e-10), name
+
+
+def _standards_from_trace(tr, dt: float, first: int) -> dict[str, float]:
+    """The ISO 2631-1 and ISO 10816 metrics of README's metric table, from the
+    standards' analog filters (ISO 2631-1:1997 Annex A; 2nd-order
+    Butterworth band edges) discretised by scipy.signal.bilinear and run over
+    the whole trace, then evaluated on the window k >= first."""
+    from scipy.signal import bilinear, butter, lfilter
+
+    fs, tau = 1.0 / dt, 2 * math.pi
+
+    def cascade(x, sections):
+        for b, a in sections:
+            bz, az = bilinear(b, a, fs)
+            x = lfilter(bz, az, x)
+        return x
+
+    def butter2(f, kind):
+        return butter(2, tau * f, kind, analog=True)
+
+    def transition(f3, f4, q4):
+        w3, w4 = tau * f3, tau * f4
+        return [1 / w3, 1.0], [1 / w4**2, 1 / (q4 * w4), 1.0]
+
+    def step(f5, q5, f6, q6):
+        w5, w6 = tau * f5, tau * f6
+        g = (w5 / w6) ** 2
+        return [g / w5**2, g / (q5 * w5), g], [1 / w6**2, 1 / (q6 * w6), 1.0]
+
+    a2, v2 = np.asarray(tr["a2"]), np.asarray(tr["v2"])
+    band = [butter2(0.4, "highpass"), butter2(100.0, "lowpass")]
+    wk = cascade(a2, [*band, transition(12.5, 12.5, 0.63), step(2.37, 0.91, 3.35, 0.91)])[first:]
+    wd = cascade(a2, [*band, transition(2.0, 2.0, 0.63)])[first:]
+    vb = cascade(v2, [butter2(10.0, "highpass"), butter2(1000.0, "lowpass")])[first:]
+    rms = lambda x: float(np.sqrt(np.mean(x**2)))
+    n1 = round(1.0 / dt)
+    running = np.convolve(wk**2, np.ones(n1), "valid") / n1
+    v_rms = rms(vb)
+    # ISO 10816-3:2009 Table A.2, group 2, flexible support (the defaults).
+    zone = 1.0 + sum(v_rms * 1e3 >= b for b in (2.3, 4.5, 7.1))
+    return {
+        "v2_rms_iso10816": v_rms,
+        "iso10816_zone": zone,
+        "a2_wk_rms": rms(wk),
+        "a2_wd_rms": rms(wd),
+        "vdv": float(np.sum(wk**4) * dt) ** 0.25,
+        "crest_factor": float(np.abs(wk).max()) / rms(wk),
+        "mtvv": float(np.sqrt(running.max())),
+    }
 
 
 def test_pid_command_is_the_difference_equation():

@@ -13,11 +13,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mrsweep import _core
-from mrsweep.config.recorded import load_recorded
+from mrsweep.config.recorded import RECORDED_COLUMNS, load_recorded
 from mrsweep.config.schema import (
     CASE_SECTIONS,
     KEYS,
     MAX_HARMONICS,
+    OPTIONAL_SECTIONS,
     REQUIRED,
     SELECTORS,
     Str,
@@ -160,9 +161,11 @@ class CaseBuilder:
             run_seed=self.ctx.run_seed,
             n_design=self.ctx.design.n_rows if self.ctx.design is not None else 1,
         )
-        # The resolved case: sections in declaration order, then the defaulted ones.
+        # The resolved case: sections in declaration order, then the defaulted
+        # ones; an optional section left out stays out (a config without
+        # [force] or [metrics] resolves and hashes as before they existed).
         sec_order = list(self.src.sections) + [
-            s for s in CASE_SECTIONS if s not in self.src.sections
+            s for s in CASE_SECTIONS if s not in self.src.sections and s not in OPTIONAL_SECTIONS
         ]
         resolved = {"name": self.src.name, **{s: res[s] for s in sec_order if s in res}}
         return case, resolved
@@ -204,7 +207,7 @@ class CaseBuilder:
             if row.type == "tables":
                 out[k] = self._tables(sec, k, raw, name_of)
             elif row.type == "path":
-                out[k] = self._recorded(raw, name_of, k)
+                out[k] = self._recorded(raw, name_of, k, sec)
         check = getattr(self, f"_check_{sec}", None)
         if check is not None:
             check(raw, name_of, out)
@@ -243,7 +246,9 @@ class CaseBuilder:
             )
         return out
 
-    def _recorded(self, raw: Mapping[str, Any], name_of: Callable[[str], str], name: str) -> str:
+    def _recorded(
+        self, raw: Mapping[str, Any], name_of: Callable[[str], str], name: str, sec: str
+    ) -> str:
         key_name = name_of(name)
         if name not in raw:
             raise MissingKeyError(key_name, "missing required key")
@@ -254,10 +259,11 @@ class CaseBuilder:
         if not path.is_absolute():
             path = self.ctx.base_dir / path
         path = Path(os.path.abspath(path))
-        if path not in self.ctx.files:
-            self.ctx.files[path] = load_recorded(path, key_name)
-        arrays, _ = self.ctx.files[path]
-        self.vals.arrays.update({f"disturbance.{c}": a for c, a in arrays.items()})
+        columns = RECORDED_COLUMNS[sec]
+        if (path, columns) not in self.ctx.files:
+            self.ctx.files[(path, columns)] = load_recorded(path, key_name, columns)
+        arrays, _ = self.ctx.files[(path, columns)]
+        self.vals.arrays.update({f"{sec}.{c}": a for c, a in arrays.items()})
         t = arrays["t"]
         t_end = self.run.vals.ext("run.t_end")
         assert t_end is not None

@@ -1,5 +1,6 @@
-"""Recorded base motion: the columns t, z0 (and v0) of a CSV or Parquet file
-named by a path key, and the file's sha256 (part of the config hash)."""
+"""Recorded signals: the base motion's columns t, z0 (and v0), or a force's
+t, f, of a CSV or Parquet file named by a path key, and the file's sha256
+(part of the config hash)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,21 @@ import numpy as np
 
 from mrsweep.errors import ConfigError
 
+#: Per section: the required columns, then the optional ones.
+RECORDED_COLUMNS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "disturbance": (("t", "z0"), ("v0",)),
+    "force": (("t", "f"), ()),
+}
 
-def load_recorded(path: Path, key: str) -> tuple[dict[str, np.ndarray], str]:
-    """Columns t, z0 (and v0) of a CSV/Parquet record, and the file's sha256."""
+
+def load_recorded(
+    path: Path,
+    key: str,
+    columns: tuple[tuple[str, ...], tuple[str, ...]] = RECORDED_COLUMNS["disturbance"],
+) -> tuple[dict[str, np.ndarray], str]:
+    """The columns (required, optional) of a CSV/Parquet record, and the
+    file's sha256."""
+    required, optional = columns
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".parquet", ".pq"):
         raise ConfigError(key, f"must be a .csv or .parquet file, got {path.name!r}")
@@ -34,7 +47,7 @@ def load_recorded(path: Path, key: str) -> tuple[dict[str, np.ndarray], str]:
         raise ConfigError(key, f"cannot parse {path.name!r}: {type(e).__name__}: {e}") from None
     cols = [str(c).strip() for c in frame.columns]
     frame.columns = cols
-    for c in ("t", "z0"):
+    for c in required:
         if c not in cols:
             raise ConfigError(
                 key, f"{path.name!r} has no column {c!r} (columns: {', '.join(cols)})"
@@ -42,7 +55,7 @@ def load_recorded(path: Path, key: str) -> tuple[dict[str, np.ndarray], str]:
     if len(frame) < 2:
         raise ConfigError(key, f"{path.name!r} needs at least 2 rows, has {len(frame)}")
     arrays: dict[str, np.ndarray] = {}
-    for c in ("t", "z0", "v0"):
+    for c in (*required, *optional):
         if c not in cols:
             continue
         try:

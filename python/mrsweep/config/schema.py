@@ -138,6 +138,11 @@ KEYS: dict[str, list[Key]] = {
 }
 SECTIONS: tuple[str, ...] = tuple(KEYS)
 CASE_SECTIONS: tuple[str, ...] = tuple(s["name"] for s in SCHEMA["sections"] if s["in_case"])
+#: Sections a config may leave out ([force], [metrics]): left out, they stay
+#: out of the resolved config.
+OPTIONAL_SECTIONS: tuple[str, ...] = tuple(
+    s["name"] for s in SCHEMA["sections"] if s.get("optional", False)
+)
 SECTION_DOCS: dict[str, str] = {s["name"]: s["doc"] for s in SCHEMA["sections"]}
 #: The key that picks a section's model/law/kind (``damper.model`` ...).
 SELECTORS: dict[str, str] = {

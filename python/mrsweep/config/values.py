@@ -60,7 +60,8 @@ class LoadContext:
         self.replications = 1
         self.design: Design | None = None
         self.warnings: list[str] = []
-        self.files: dict[Path, tuple[dict[str, np.ndarray], str]] = {}
+        # Records read, by (path, columns): their columns and sha256.
+        self.files: dict[tuple[Path, Any], tuple[dict[str, np.ndarray], str]] = {}
 
     def warn(self, msg: str) -> None:
         if msg not in self.warnings:
