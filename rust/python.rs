@@ -13,7 +13,7 @@ use pyo3::types::{PyDict, PyList};
 use crate::batch::run_batch;
 use crate::damper::{Damper, BOUC_WEN_PRESETS};
 use crate::error::Error;
-use crate::metrics::{METRIC_NAMES, METRIC_UNITS};
+use crate::metrics::{METRIC_DEFINITIONS, METRIC_NAMES, METRIC_UNITS};
 use crate::model::{Plant, RK4_STABILITY_LIMIT};
 use crate::params::Params;
 use crate::scenario::{simulate, Scenario};
@@ -290,6 +290,18 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
     m.add("METRIC_UNITS", METRIC_UNITS.to_vec())?;
+    m.add("METRIC_DEFINITIONS", METRIC_DEFINITIONS.to_vec())?;
+    // ISO 10816-3:2009 zone boundaries (mm/s) by [group - 1][support], the
+    // supports in ISO10816_SUPPORTS order (rust/weighting.rs).
+    let zones: Vec<Vec<Vec<f64>>> = crate::weighting::ISO10816_ZONES
+        .iter()
+        .map(|g| g.iter().map(|s| s.to_vec()).collect())
+        .collect();
+    m.add("ISO10816_ZONES", zones)?;
+    m.add(
+        "ISO10816_SUPPORTS",
+        crate::weighting::ISO10816_SUPPORTS.to_vec(),
+    )?;
     m.add_function(wrap_pyfunction!(check_py, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_py, m)?)?;
     m.add_function(wrap_pyfunction!(run_batch_py, m)?)?;

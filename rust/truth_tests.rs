@@ -357,6 +357,15 @@ fn metrics_from_trace(
     let max = |f: &dyn Fn(usize) -> f64| idx.iter().map(|&k| f(k)).fold(0.0, f64::max);
     let z2_rms = mean(&|k| tr.z2[k] * tr.z2[k]).sqrt();
     let z0_rms = mean(&|k| tr.z0[k] * tr.z0[k]).sqrt();
+    // Element 1's force into the foundation; C1·δ1 while lifted off.
+    let f1 = |k: usize| {
+        let s1 = tr.z1[k] - tr.z0[k];
+        if s1 > delta1 {
+            C1 * delta1
+        } else {
+            C1 * s1 + B1 * (tr.v1[k] - tr.v0[k])
+        }
+    };
     // Dissipated by the damper: the viscous force β2·ṡ2 times ṡ2 while in
     // contact (from the β2 and velocity columns, not the force column).
     let energy: f64 = idx
@@ -405,12 +414,33 @@ fn metrics_from_trace(
                 (lifted1 || lifted2) as u8 as f64
             }),
         ),
+        ("f1_rms", mean(&|k| f1(k) * f1(k)).sqrt()),
+        ("f1_peak", max(&|k| f1(k).abs())),
     ]
 }
 
+/// The metrics of the standards' filters and the force's demodulation:
+/// recomputed from the trace in tests/test_physics.py (scipy's filters) and
+/// against outside truth in rust/force_tests.rs and rust/weighting.rs.
+const FILTERED_METRICS: [&str; 9] = [
+    "force_transmissibility",
+    "transmissibility_db",
+    "v2_rms_iso10816",
+    "iso10816_zone",
+    "a2_wk_rms",
+    "a2_wd_rms",
+    "vdv",
+    "crest_factor",
+    "mtvv",
+];
+
 fn check_metrics(r: &SimResult, tr: &Trace, t_start: f64, lag_free_beta: bool, tag: &str) {
     let want = metrics_from_trace(tr, 1e-4, t_start, lag_free_beta);
-    assert_eq!(want.len(), N_METRICS, "every metric is recomputed");
+    assert_eq!(
+        want.len() + FILTERED_METRICS.len(),
+        N_METRICS,
+        "every metric is recomputed"
+    );
     for (name, w) in want {
         let got = metric(&r.metrics, name);
         // Measured: at most 2.2e-16 relative (the rms square roots; fma).

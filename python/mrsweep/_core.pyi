@@ -11,6 +11,9 @@ import numpy.typing as npt
 __version__: str
 METRIC_NAMES: list[str]
 METRIC_UNITS: list[str]
+METRIC_DEFINITIONS: list[str]
+ISO10816_ZONES: list[list[list[float]]]
+ISO10816_SUPPORTS: list[str]
 
 def check(
     options: dict[str, str],

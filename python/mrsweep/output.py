@@ -57,6 +57,8 @@ MANIFEST_FORMAT = 1
 
 METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
 METRIC_UNITS: dict[str, str] = dict(zip(_core.METRIC_NAMES, _core.METRIC_UNITS))
+#: One-line definition of each metric (the core's; Arrow field metadata).
+METRIC_DEFINITIONS: dict[str, str] = dict(zip(_core.METRIC_NAMES, _core.METRIC_DEFINITIONS))
 #: The metric a summary, report or tuner minimises unless told otherwise.
 DEFAULT_OBJECTIVE = "z2_abs_integral"
 STATUS_NAMES: tuple[str, ...] = ("ok", "diverged")
@@ -102,10 +104,13 @@ def metric_units(cases: Iterable[Any] = ()) -> dict[str, str]:
 # ---------------------------------------------------------------- schema
 
 
-def _field(name: str, typ: pa.DataType, unit: str | None = None) -> pa.Field:
-    return pa.field(
-        name, typ, nullable=False, metadata={b"unit": unit.encode()} if unit is not None else None
-    )
+def _field(
+    name: str, typ: pa.DataType, unit: str | None = None, definition: str | None = None
+) -> pa.Field:
+    meta = {b"unit": unit.encode()} if unit is not None else None
+    if meta is not None and definition is not None:
+        meta[b"definition"] = definition.encode()
+    return pa.field(name, typ, nullable=False, metadata=meta)
 
 
 def scenario_schema(cfg: Any) -> pa.Schema:
@@ -120,7 +125,7 @@ def scenario_schema(cfg: Any) -> pa.Schema:
     ]
     fields += [_field(k, pa.float64(), key_unit(k, cfg.cases)) for k in cfg.swept_keys]
     units = metric_units(cfg.cases)
-    fields += [_field(m, pa.float64(), units[m]) for m in METRIC_NAMES]
+    fields += [_field(m, pa.float64(), units[m], METRIC_DEFINITIONS[m]) for m in METRIC_NAMES]
     fields += [_field("status", dict_type, ""), _field("diverged_at", pa.float64(), "s")]
     meta = {
         b"mrsweep.config_hash": cfg.hash.encode(),

@@ -17,6 +17,11 @@ Reads ``DIR/manifest.json`` (the resolved config) and the scenario table
   study's claims (27.7x, 18x) marked.
 - ``heatmap-<case>.png``: the median objective over the replicates on the
   first two grid axes of any case that sweeps at least two keys.
+- ``force-<group>.png`` and ``zone-<group>.png``, for cases with a
+  ``[force]`` on the machine: per case the force into the foundation
+  (f1_rms, f1_peak, with the force transmissibility), and the machine's
+  ISO 10816 velocity against the zone boundaries of its group and support,
+  the zone letter on each bar; summary.md gets their table.
 - ``transmissibility-<group>.png``: z2_rms / z0_rms of a harmonic base motion
   against frequency, passive against controlled (one replicate each, through
   ``mrsweep.frf.frequency_response`` when that module is installed, else a
@@ -505,6 +510,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             "above are over the scenarios that finished, and a controller that diverges on some "
             "disturbances is unusable whatever its median."
         )
+    lines += _machine_force_table(summary.get("machine_force", []))
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     if figures:
@@ -895,6 +901,9 @@ def _transmissibility(
     files: dict[str, list[str]] = {}
     for g in summary["groups"]:
         rows = [c for c in summary["cases"] if c["group"] == g and c["points"] == 1]
+        # A force on the machine is not a base motion: its figures are the
+        # force and zone figures instead.
+        rows = [c for c in rows if not _has_force(infos[c["name"]].options)]
         if not rows:
             continue
         curves, how = _group_frf(cfg, [c["name"] for c in rows], f_range, points, infos)
@@ -951,6 +960,158 @@ def _transmissibility(
     return files
 
 
+# ------------------------------------------------------- forces on the machine
+
+#: The metrics of the force and zone figures and table.
+FORCE_METRICS = (
+    "f1_rms",
+    "f1_peak",
+    "force_transmissibility",
+    "v2_rms_iso10816",
+    "iso10816_zone",
+)
+ZONE_LETTERS = "ABCD"
+
+
+def _has_force(options: dict[str, str]) -> bool:
+    return options.get("force.kind", "none") != "none"
+
+
+def _zone_bounds(case: Any) -> list[float]:
+    """The case's ISO 10816-3 zone boundaries A/B, B/C, C/D (mm/s)."""
+    from mrsweep import _core
+
+    group = int(case.params.get("metrics.iso10816_group", 2))
+    support = case.options.get("metrics.iso10816_support", "flexible")
+    return list(_core.ISO10816_ZONES[group - 1][_core.ISO10816_SUPPORTS.index(support)])
+
+
+def _zone_letter(z: float) -> str:
+    return ZONE_LETTERS[int(z) - 1] if math.isfinite(z) and 1 <= z <= 4 else "-"
+
+
+def _machine_force_rows(
+    cfg: Any, df: pd.DataFrame, summary: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """Per case with a [force], at its reported point: the medians over the
+    replicates of the force and zone metrics, the zone's letter and its
+    boundaries."""
+    by_name = {c.name: c for c in cfg.cases}
+    rows = []
+    for c in summary["cases"]:
+        case = by_name[c["name"]]
+        if not _has_force(case.options):
+            continue
+        fr = df[
+            (df["case"] == c["name"])
+            & (df["point_id"] == c["reported_point"])
+            & (df["status"] == "ok")
+        ]
+        med = {m: float(fr[m].median()) if len(fr) else math.nan for m in FORCE_METRICS}
+        rows.append(
+            {
+                "name": c["name"],
+                "group": c["group"],
+                **med,
+                # The zone of the median velocity (the median of zones may fall between two).
+                "zone": _zone_letter(
+                    1.0 + sum(med["v2_rms_iso10816"] * 1e3 >= b for b in _zone_bounds(case))
+                ),
+                "zone_bounds_mm_s": _zone_bounds(case),
+            }
+        )
+    return rows
+
+
+def _machine_force(
+    cfg: Any, df: pd.DataFrame, summary: dict[str, Any], out: Path
+) -> dict[str, list[str]]:
+    rows = summary.get("machine_force") or _machine_force_rows(cfg, df, summary)
+    if not rows:
+        return {}
+    plt = _plt()
+    files: dict[str, list[str]] = {}
+    for g in dict.fromkeys(r["group"] for r in rows):
+        rs = [r for r in rows if r["group"] == g]
+        y = np.arange(len(rs))
+        names = [r["name"] for r in rs]
+        # The force into the foundation.
+        fig, ax = plt.subplots(figsize=(8, 0.55 * len(rs) + 1.8), constrained_layout=True)
+        ax.barh(y - 0.2, [r["f1_rms"] for r in rs], 0.4, label="f1_rms", color="C0")
+        ax.barh(y + 0.2, [r["f1_peak"] for r in rs], 0.4, label="f1_peak", color="C1")
+        for i, r in enumerate(rs):
+            t = r["force_transmissibility"]
+            if math.isfinite(t):
+                ax.annotate(
+                    f"  T = {t:.3g} ({20 * math.log10(t):+.1f} dB)" if t > 0 else "  T = 0",
+                    (max(r["f1_rms"], r["f1_peak"]), i),
+                    va="center",
+                    fontsize=7,
+                )
+        ax.set_yticks(y, names, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel("force into the foundation through element 1 (N); median over the replicates")
+        ax.set_title(
+            f"{g}: transmitted force (T: steady-state force transmissibility)", fontsize=10
+        )
+        ax.legend(fontsize=8, loc="lower right")
+        ax.grid(True, axis="x", alpha=0.3)
+        ax.margins(x=0.25)
+        name = f"force-{_slug(g)}.png"
+        fig.savefig(out / name, dpi=90)
+        plt.close(fig)
+        files.setdefault("Force into the foundation", []).append(name)
+        # The machine's ISO 10816 velocity against its zones.
+        fig, ax = plt.subplots(figsize=(8, 0.55 * len(rs) + 1.8), constrained_layout=True)
+        v = [r["v2_rms_iso10816"] * 1e3 for r in rs]
+        bounds = rs[0]["zone_bounds_mm_s"]
+        top = max([*[x for x in v if math.isfinite(x)], bounds[-1]]) * 1.25
+        edges = [0.0, *bounds, top]
+        shades = ["#c7e9c0", "#fff7bc", "#fdd0a2", "#fcbba1"]
+        for i in range(4):
+            ax.axvspan(edges[i], edges[i + 1], color=shades[i], zorder=0)
+            ax.text((edges[i] + edges[i + 1]) / 2, -0.75, ZONE_LETTERS[i], ha="center", fontsize=9)
+        ax.barh(y, v, 0.5, color="C0", zorder=2)
+        for i, r in enumerate(rs):
+            ax.annotate(f"  {r['zone']}", (v[i], i), va="center", fontsize=9, zorder=3)
+        ax.set_xlim(0, top)
+        ax.set_ylim(len(rs) - 0.5, -1.1)
+        ax.set_yticks(y, names, fontsize=8)
+        ax.set_xlabel("machine velocity v2_rms_iso10816 (mm/s, r.m.s.); median over the replicates")
+        ax.set_title(
+            f"{g}: ISO 10816-3:2009 zone (boundaries {', '.join(f'{b:g}' for b in bounds)} mm/s)",
+            fontsize=10,
+        )
+        name = f"zone-{_slug(g)}.png"
+        fig.savefig(out / name, dpi=90)
+        plt.close(fig)
+        files.setdefault("ISO 10816 zone of the machine", []).append(name)
+    return files
+
+
+def _machine_force_table(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    lines = [
+        "## Forces on the machine",
+        "",
+        (
+            "Medians over the replicates at each case's reported point. f1: element 1's force "
+            "into the foundation; T: its steady-state amplitude over the applied force's; zone: "
+            "ISO 10816-3:2009 of the machine's 10-1000 Hz r.m.s. velocity."
+        ),
+        "",
+        "| case | f1_rms (N) | f1_peak (N) | force transmissibility | v2_rms_iso10816 (mm/s) | zone |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['name']} | {r['f1_rms']:.4g} | {r['f1_peak']:.4g} | "
+            f"{r['force_transmissibility']:.4g} | {r['v2_rms_iso10816'] * 1e3:.3g} | {r['zone']} |"
+        )
+    return [*lines, ""]
+
+
 # ---------------------------------------------------------------- entry points
 
 
@@ -984,6 +1145,7 @@ def make_report(
     manifest, cfg, df = _load(run_dir, allow_partial)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(cfg, df, objective, precision)
+    summary["machine_force"] = _machine_force_rows(cfg, df, summary)
     summary["run_status"] = manifest.get("status")
     n_done = df.attrs.get("scenarios", len(df))  # a Saltelli report pools only some rows
     if n_done < cfg.n_scenarios:
@@ -998,6 +1160,7 @@ def make_report(
             figs.update(_timeseries(cfg, df, summary, out))
             figs.update(_distributions(df, summary, objective, out))
             figs.update(_heatmaps(cfg, df, objective, out))
+            figs.update(_machine_force(cfg, df, summary, out))
             if frf:
                 figs.update(_transmissibility(cfg, summary, out, frf_points, frf_range))
     summary["figures"] = [f for fs in figs.values() for f in fs]
