@@ -155,14 +155,14 @@ def test_pump_example_runs_and_reports_force_and_zone(tmp_path) -> None:
     df = mrsweep.read_results(out).set_index("case")
     assert (df["status"] == "ok").all()
     assert set(df["iso10816_zone"]) <= {1.0, 2.0, 3.0, 4.0}
-    # The damper held on stiffens the mount: more force reaches the foundation
-    # at the held speed than with it off (the isolation trade-off).
+    # The MR damper stiffens the mount: more force reaches the foundation at
+    # the held speed than with it off (the isolation trade-off) ...
     assert (
-        df.loc["mr-damping-on", "force_transmissibility"]
+        df.loc["mr-damping", "force_transmissibility"]
         > 2 * df.loc["passive", "force_transmissibility"]
     )
-    # Through the resonance the damper held on keeps the pump still.
-    assert df.loc["mr-damping-on", "z2_peak"] < 0.5 * df.loc["passive", "z2_peak"]
+    # ... and through the resonance it keeps the pump still.
+    assert df.loc["mr-damping", "z2_peak"] < 0.5 * df.loc["passive", "z2_peak"]
     report = make_report(out, frf=False)
     assert (report / "force-harmonic.png").stat().st_size > 0
     assert (report / "zone-harmonic.png").stat().st_size > 0
