@@ -228,9 +228,9 @@ class Config:
         ]
         for c in self.cases:
             opts = ", ".join(
-                f"{k.split('.')[-1]}={c.options[k]}"
-                for k in ("damper.model", "controller.law", "disturbance.kind")
-                if k in c.options
+                f"{'force' if k == 'force.kind' else k.split('.')[-1]}={c.options[k]}"
+                for k in ("damper.model", "controller.law", "disturbance.kind", "force.kind")
+                if k in c.options and not (k == "force.kind" and c.options[k] == "none")
             )
             lines.append(
                 f"case {c.name!r} ({opts})  ids {c.first_id}..{c.stop_id - 1}: "
