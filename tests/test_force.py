@@ -79,6 +79,15 @@ def test_force_errors_name_the_key(force, key, cls) -> None:
     assert e.value.key == key, e.value
 
 
+def test_a_force_too_fast_for_dt_is_warned() -> None:
+    cfg = mrsweep.load_config(
+        _with(force={"kind": "harmonic", "amplitude": 1.0, "freq_hz": 2000.0}),
+    )
+    assert any("force frequency 2000 Hz gets only 5 steps" in w for w in cfg.warnings)
+    quiet = mrsweep.load_config(_with(force={"kind": "harmonic", "amplitude": 1.0, "freq_hz": 9.0}))
+    assert not quiet.warnings
+
+
 def test_metrics_errors_name_the_key() -> None:
     with pytest.raises(ConfigError) as e:
         mrsweep.load_config(_with(metrics={"iso10816_group": 3}))

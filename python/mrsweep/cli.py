@@ -490,7 +490,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     lines.append(head + f"): {res.status} — {res.message}")
     width = max(len(m) for m in METRIC_UNITS)
     for name, unit in METRIC_UNITS.items():
-        lines.append(f"  {name:<{width}}  {res.metrics[name]:.6g} {unit}".rstrip())
+        value = res.metrics[name]
+        if name == "iso10816_zone" and value in (1.0, 2.0, 3.0, 4.0):
+            unit = f"(zone {'ABCD'[int(value) - 1]})"  # the column codes A..D as 1..4
+        lines.append(f"  {name:<{width}}  {value:.6g} {unit}".rstrip())
     if args.output is not None:
         write_trace(res.trace, Path(args.output))
         lines.append(f"trace: {args.output} ({len(res.trace)} rows)")

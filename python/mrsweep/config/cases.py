@@ -388,23 +388,31 @@ class CaseBuilder:
                 )
         self._resolution_warning()
 
-    def _resolution_warning(self) -> None:
-        """Any frequency of the disturbance (a key in Hz) with fewer than 10 steps per period."""
+    def _resolution_warning(self, sec: str = "disturbance") -> None:
+        """Any frequency of the section (a key in Hz) with fewer than 10 steps per period."""
         v = self.vals
         freqs = [
             n.hi
             for k, n in v.nums.items()
-            if k.startswith("disturbance.") and (row := lookup(k)) is not None and row.unit == "Hz"
+            if k.startswith(f"{sec}.") and (row := lookup(k)) is not None and row.unit == "Hz"
         ]
         f = max(freqs, default=0.0)
         dt = self.run.vals.ext("run.dt")
         assert dt is not None
         if f * dt[1] > 0.1:
             self.ctx.warn(
-                f"disturbance frequency {f:g} Hz gets only {1.0 / (f * dt[1]):.3g} steps per "
-                f"period at dt = {dt[1]:g} s (fewer than 10): the disturbance is poorly resolved"
+                f"{sec} frequency {f:g} Hz gets only {1.0 / (f * dt[1]):.3g} steps per "
+                f"period at dt = {dt[1]:g} s (fewer than 10): the {sec} is poorly resolved"
                 f"{self._in_case()}"
             )
+
+    # -- force ---------------------------------------------------------------
+
+    def _check_force(
+        self, raw: Mapping[str, Any], name_of: Callable[[str], str], out: dict[str, Any]
+    ) -> None:
+        if self.vals.options["force.kind"] != "none":
+            self._resolution_warning("force")
 
     # -- whole-case checks ---------------------------------------------------
 
