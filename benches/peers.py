@@ -68,8 +68,10 @@ BENCH_TOML = HERE / "bench.toml"
 #: of this repository: the directory MRSWEEP_PERF_REFERENCE names, if set.
 PERF_REFERENCE = Path(os.environ.get("MRSWEEP_PERF_REFERENCE", "/nonexistent"))
 
-# The the README's metric table metric columns, in the core's order.
-METRICS = list(_core.METRIC_NAMES)
+# The metric columns every peer computes, in the core's order: the README's
+# metric table up to contact_loss_fraction (the force and standards' metrics
+# after it are the core's alone, checked against outside truth in its tests).
+METRICS = list(_core.METRIC_NAMES[: _core.METRIC_NAMES.index("contact_loss_fraction") + 1])
 
 # Targets of the issue: the one-core kernel's steps/s over the peer's.
 TARGETS = {
