@@ -137,6 +137,25 @@ impl Force {
         }
     }
 
+    /// The frequency (Hz) at t: a harmonic force's, an unbalance's speed;
+    /// None for a record or no force (nothing to read).
+    pub fn frequency_at(&self, t: f64) -> Option<f64> {
+        match self {
+            Force::Harmonic { freq_hz, .. } => Some(*freq_hz),
+            Force::Unbalance {
+                f_start,
+                f_end,
+                ramp,
+                ..
+            } => Some(if t < *ramp {
+                f_start + (f_end - f_start) / ramp * t
+            } else {
+                *f_end
+            }),
+            _ => None,
+        }
+    }
+
     /// The force as one tone from some time on: (frequency Hz, from when s),
     /// for the transmissibility's demodulation; None for a record, or for
     /// an unbalance whose speed never settles.

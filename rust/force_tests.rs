@@ -6,7 +6,7 @@
 use std::f64::consts::{PI, SQRT_2, TAU};
 
 use crate::force::Force;
-use crate::metrics::{Accumulator, MetricSettings, Point, METRIC_NAMES, N_METRICS};
+use crate::metrics::{Accumulator, MetricSettings, Point, StandardsPoint, METRIC_NAMES, N_METRICS};
 use crate::params::Params;
 use crate::scenario::simulate;
 use crate::weighting::Weighted;
@@ -191,9 +191,9 @@ fn a_recorded_force_is_its_samples_between_them_interpolated() {
     assert_eq!(e.key(), "force.path");
 }
 
-/// A point whose only signal is a_wk = a (everything else zero).
-fn weighted_point(a: f64, k: usize) -> Point<f64> {
-    Point {
+/// Records a point whose only signal is a_wk = a (everything else zero).
+fn record(acc: &mut Accumulator<f64>, a: f64, k: usize) {
+    acc.record(&Point {
         z0: 0.0,
         z1: 0.0,
         z2: 0.0,
@@ -204,6 +204,8 @@ fn weighted_point(a: f64, k: usize) -> Point<f64> {
         cmd: 0.0,
         saturated: false,
         lifted: false,
+    });
+    acc.record_standards(&StandardsPoint {
         f1: 0.0,
         force: 0.0,
         force_q: 0.0,
@@ -213,7 +215,7 @@ fn weighted_point(a: f64, k: usize) -> Point<f64> {
             v_band: 0.0,
         },
         step: k as f64,
-    }
+    });
 }
 
 #[test]
@@ -230,7 +232,7 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
     };
     let mut acc = Accumulator::<f64>::new(|_| settings);
     for k in 0..n {
-        acc.record(&weighted_point(amp * (TAU * f * k as f64 * dt).sin(), k));
+        record(&mut acc, amp * (TAU * f * k as f64 * dt).sin(), k);
     }
     let m = acc.lane(0).finish(dt);
     let get = |name: &str| metric(&m, name);
@@ -254,7 +256,7 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
         } else {
             0.0
         };
-        acc.record(&weighted_point(a, k));
+        record(&mut acc, a, k);
     }
     let m = acc.lane(0).finish(dt);
     let want = amp / SQRT_2 * 0.5f64.sqrt();
@@ -263,7 +265,38 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
     // Under 1 s of window: no MTVV.
     let mut acc = Accumulator::<f64>::new(|_| settings);
     for k in 0..100 {
-        acc.record(&weighted_point(1.0, k));
+        record(&mut acc, 1.0, k);
     }
     assert!(metric(&acc.lane(0).finish(dt), "mtvv").is_nan());
+}
+
+#[test]
+fn the_frequency_tuned_spring_reads_the_unbalance_speed() {
+    use crate::scenario::Scenario;
+    use crate::spring::Excitation;
+    // A pump running up 2 -> 20 Hz over 1 s on an MR spring, tuned by its
+    // own speed (no controller.excitation_hz, a still foundation).
+    let p = shaken(5.0)
+        .with_opt("force.kind", "unbalance")
+        .with("force.me", 0.01)
+        .with("force.f_start", 2.0)
+        .with("force.f_end", 20.0)
+        .with("force.ramp", 1.0)
+        .with_opt("damper.spring", "mr")
+        .with("damper.k_min", 2e4)
+        .with("damper.k_max", 4e5)
+        .with_opt("controller.stiffness_law", "frequency-tuned");
+    let s = Scenario::from_params(&p, 0).unwrap();
+    let sp = s.mount.spring.as_ref().unwrap();
+    assert_eq!(sp.excitation, Excitation::Force);
+    for (t, f) in [(0.0, 2.0), (0.25, 6.5), (0.5, 11.0), (3.0, 20.0)] {
+        let got = sp.excitation_hz(&s.disturbance, &s.force, t);
+        assert!((got - f).abs() < 1e-12, "t = {t}: {got} Hz vs {f} Hz");
+    }
+    // A constant excitation_hz still wins.
+    let s = Scenario::from_params(&p.with("controller.excitation_hz", 9.0), 0).unwrap();
+    assert_eq!(
+        s.mount.spring.as_ref().unwrap().excitation,
+        Excitation::Constant(9.0)
+    );
 }

@@ -16,17 +16,21 @@ use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
 use crate::damper::{DamperKind, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
 use crate::integrator::{rk4_step, Stage};
-use crate::metrics::{Accumulator, MetricSettings, Point, Status, N_METRICS};
+use crate::metrics::{Accumulator, MetricSettings, Point, StandardsPoint, Status, N_METRICS};
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
-use crate::weighting::Filters;
+use crate::state::K_LAG;
+use crate::weighting::{Filters, Weighted};
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
-/// (and the damper's lag) or 8 (and Bouc–Wen's internal states).
+/// (and the damper's lag) or all (and Bouc–Wen's internal states or the MR
+/// spring's lag).
 pub fn live_states(s: &Scenario) -> usize {
+    let lagged_spring = s.mount.spring.as_ref().is_some_and(|sp| sp.lagged());
     match s.mount.damper.kind() {
         DamperKind::BoucWen(_) => crate::model::STATE_LEN,
+        _ if lagged_spring => crate::model::STATE_LEN,
         _ if s.mount.damper.tau > 0.0 => LAG + 1,
         _ => LAG,
     }
@@ -280,6 +284,7 @@ struct MountStage<'a, R: Real> {
     end: (R, R),
     force: Option<(R, R)>,
     cmd: R,
+    kcmd: R,
 }
 
 impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
@@ -287,7 +292,7 @@ impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
     fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
         let (z0, v0) = if end { self.end } else { self.mid };
         let force = self.force.map(|(m, e)| if end { e } else { m });
-        self.mount.eval(x, z0, v0, self.cmd, force, dx);
+        self.mount.eval(x, z0, v0, self.cmd, self.kcmd, force, dx);
     }
 }
 
@@ -319,6 +324,61 @@ impl<R: Real> ForceSamples<R> {
                 self.f[j].set_lane(l, self.fs[j]);
                 self.q[j].set_lane(l, self.qs[j]);
             }
+        }
+    }
+}
+
+/// The signals of the force and standards' metrics over the steps of the
+/// current block, kept so their filters and sums run as a loop of their own
+/// after the block (the step loop's registers stay with the physics; the
+/// operations, hence the bits, are the same as point by point).
+#[derive(Default)]
+struct Deferred<R: Real> {
+    /// Step index of the first kept point.
+    from: usize,
+    a2: Vec<R>,
+    v2: Vec<R>,
+    f1: Vec<R>,
+    force: Vec<R>,
+    force_q: Vec<R>,
+}
+
+impl<R: Real> Deferred<R> {
+    #[inline(always)]
+    fn push(&mut self, a2: R, v2: R, f1: R, force: R, force_q: R) {
+        self.a2.push(a2);
+        self.v2.push(v2);
+        self.f1.push(f1);
+        self.force.push(force);
+        self.force_q.push(force_q);
+    }
+
+    /// Runs the kept points through the filters into `acc` (those in the
+    /// metric window, from step `first`) and empties the buffers.
+    #[inline(always)]
+    fn flush(&mut self, filters: &mut Filters<R>, acc: &mut Accumulator<R>, first: usize) {
+        for i in 0..self.a2.len() {
+            let weighted: Weighted<R> = filters.step(self.a2[i], self.v2[i]);
+            let k = self.from + i;
+            if k >= first {
+                acc.record_standards(&StandardsPoint {
+                    f1: self.f1[i],
+                    force: self.force[i],
+                    force_q: self.force_q[i],
+                    weighted,
+                    step: k as f64,
+                });
+            }
+        }
+        self.from += self.a2.len();
+        for v in [
+            &mut self.a2,
+            &mut self.v2,
+            &mut self.f1,
+            &mut self.force,
+            &mut self.force_q,
+        ] {
+            v.clear();
         }
     }
 }
@@ -385,18 +445,24 @@ pub fn run<R: Real, const N: usize>(
     let mut scratch = x;
     let mut pid = PidState::<R>::default();
     let mut cmd = zero;
+    // The MR spring's stiffness command (0 without one).
+    let mut kcmd = zero;
     let mut samples = 0u64;
     let mut next_sample = 0usize;
     let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
     let has_force = s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
+    let mut deferred = Deferred::<R>::default();
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
     let mut block_start = 0usize;
 
     for k in 0..=n {
+        if k % BLOCK == 0 && k > 0 {
+            deferred.flush(&mut filters, &mut acc, first_metric_step);
+        }
         if k % BLOCK == 0 && k < n {
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
@@ -411,7 +477,7 @@ pub fn run<R: Real, const N: usize>(
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
-            let o = mount.eval(&x, z0, v0, cmd, force_at(j), &mut scratch);
+            let o = mount.eval(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
             (o.a2, o.damper_force)
         } else {
             (zero, zero)
@@ -444,6 +510,20 @@ pub fn run<R: Real, const N: usize>(
                 }
             }
             cmd = law.sample(&mut pid, &seen, noise, noise_v1);
+            if let Some(sp) = &mount.spring {
+                // The tachometer: each lane's excitation frequency now.
+                let f_exc = if sp.any_tuned {
+                    let t = k as f64 * dt;
+                    R::from_fn(|l| {
+                        let s = lane(l);
+                        let spring = s.mount.spring.as_ref().expect("every lane has one");
+                        spring.excitation_hz(&s.disturbance, &s.force, t)
+                    })
+                } else {
+                    zero
+                };
+                kcmd = sp.sample(&seen, f_exc);
+            }
             samples += 1;
             next_sample = s0.controller.sample_step(samples);
         }
@@ -453,14 +533,23 @@ pub fn run<R: Real, const N: usize>(
             if N > LAG {
                 x[LAG] = cmd;
             }
+            if N > K_LAG {
+                x[K_LAG] = kcmd;
+            }
             if bouc_wen {
                 x[BW_Y] = x[Z2] - x[Z1];
                 x[BW_Z] = zero;
                 x[BW_U] = cmd;
             }
         }
-        let out = mount.eval(&x, z0, v0, cmd, force_at(j), &mut k1);
-        let weighted = filters.step(out.a2, x[V2]);
+        let out = mount.eval(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
+        deferred.push(
+            out.a2,
+            x[V2],
+            out.f1,
+            force_at(j).unwrap_or(zero),
+            forces.as_ref().map_or(zero, |fs| fs.q[j]),
+        );
         if k >= first_metric_step {
             acc.record(&Point {
                 z0,
@@ -473,11 +562,6 @@ pub fn run<R: Real, const N: usize>(
                 cmd,
                 saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
                 lifted: out.lifted,
-                f1: out.f1,
-                force: force_at(j).unwrap_or(zero),
-                force_q: forces.as_ref().map_or(zero, |fs| fs.q[j]),
-                weighted,
-                step: k as f64,
             });
         }
         if let Some((tr, every)) = trace.as_mut() {
@@ -504,7 +588,7 @@ pub fn run<R: Real, const N: usize>(
             let jj = j + 2 * s;
             if s > 0 {
                 let (zs, vs) = base.at(jj);
-                mount.eval(&x, zs, vs, cmd, force_at(jj), &mut k1);
+                mount.eval(&x, zs, vs, cmd, kcmd, force_at(jj), &mut k1);
             }
             let (zm, vm) = base.at(jj + 1);
             let (ze, ve) = base.at(jj + 2);
@@ -515,6 +599,7 @@ pub fn run<R: Real, const N: usize>(
                 end: (ze, ve),
                 force: forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
                 cmd,
+                kcmd,
             };
             rk4_step(&mut x, h, &k1s, &stage);
         }
@@ -533,6 +618,8 @@ pub fn run<R: Real, const N: usize>(
             break;
         }
     }
+
+    deferred.flush(&mut filters, &mut acc, first_metric_step);
 
     (0..used)
         .map(|l| {

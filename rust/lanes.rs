@@ -31,10 +31,11 @@ pub use crate::real::LANES;
 use crate::scenario::{Scenario, SimResult};
 #[cfg(target_arch = "x86_64")]
 use crate::simd::{F64x16, F64x8};
+use crate::spring::{self, SpringKind};
 
 /// What a lane block must share, as a sort key: the time grid, metric
-/// window, sample schedule, delay, sub-steps, damper model and whether a
-/// force acts on m2; then the live
+/// window, sample schedule, delay, sub-steps, damper model and spring kind,
+/// whether a force acts on m2; then the live
 /// state width and whether some law reads a2 (so similar lanes cluster).
 pub type BlockKey = (
     u64,
@@ -43,7 +44,7 @@ pub type BlockKey = (
     u64,
     usize,
     usize,
-    DamperKind,
+    (DamperKind, SpringKind),
     bool,
     usize,
     bool,
@@ -57,7 +58,7 @@ pub fn block_key(s: &Scenario) -> BlockKey {
         s.controller.sample_period().to_bits(),
         s.controller.delay_steps(),
         s.substeps,
-        s.mount.damper.kind(),
+        (s.mount.damper.kind(), spring::kind(s.mount.spring.as_ref())),
         s.force.is_some(),
         live_states(s),
         s.controller.needs_acceleration(),

@@ -128,6 +128,13 @@ pub struct Point<R: Real = f64> {
     pub cmd: R,
     pub saturated: R::Mask,
     pub lifted: R::Mask,
+}
+
+/// What the force and standards' metrics need at one point: recorded block
+/// by block after the step loop has run the block (rust/kernel.rs), so the
+/// filters run as a loop of their own.
+#[derive(Debug, Clone, Copy)]
+pub struct StandardsPoint<R: Real = f64> {
     /// Element 1's dynamic force.
     pub f1: R,
     /// The applied force on m2 and its quadrature (rust/force.rs).
@@ -241,6 +248,11 @@ impl<R: Real> Accumulator<R> {
         let (one, zero) = (R::splat(1.0), R::splat(0.0));
         self.saturated = self.saturated + R::select(p.saturated, one, zero);
         self.lifted = self.lifted + R::select(p.lifted, one, zero);
+    }
+
+    /// One point of the force and standards' metrics.
+    #[inline(always)]
+    pub fn record_standards(&mut self, p: &StandardsPoint<R>) {
         self.std.record(p);
     }
 
@@ -287,7 +299,7 @@ impl<R: Real> Accumulator<R> {
 
 impl<R: Real> Standards<R> {
     #[inline(always)]
-    fn record(&mut self, p: &Point<R>) {
+    fn record(&mut self, p: &StandardsPoint<R>) {
         self.f1_sq = p.f1.mul_add(p.f1, self.f1_sq);
         self.f1_peak = peak(self.f1_peak, p.f1.abs());
         let k = R::splat(p.step);
@@ -306,7 +318,10 @@ impl<R: Real> Standards<R> {
         // The running sum of the last ring.len() squares.
         let old = self.ring[self.ring_at];
         self.ring[self.ring_at] = wk2;
-        self.ring_at = (self.ring_at + 1) % self.ring.len();
+        self.ring_at += 1;
+        if self.ring_at == self.ring.len() {
+            self.ring_at = 0;
+        }
         self.ring_sum = (self.ring_sum + wk2) - old;
         self.ring_filled += 1;
         if self.ring_filled >= self.ring.len() {
