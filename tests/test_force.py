@@ -172,6 +172,10 @@ def test_pump_example_runs_and_reports_force_and_zone(tmp_path) -> None:
     )
     # ... and through the resonance it keeps the pump still.
     assert df.loc["mr-damping", "z2_peak"] < 0.5 * df.loc["passive", "z2_peak"]
+    # The spring tuned to speed/sqrt(2) sits at the edge of isolation: the
+    # force transmissibility of an undamped mount there is 1.
+    assert df.loc["mr-spring", "force_transmissibility"] == pytest.approx(1.0, abs=0.1)
+    assert df.loc["both", "z2_peak"] < df.loc["mr-spring", "z2_peak"]
     report = make_report(out, frf=False)
     assert (report / "force-harmonic.png").stat().st_size > 0
     assert (report / "zone-harmonic.png").stat().st_size > 0
