@@ -332,54 +332,73 @@ impl<R: Real> ForceSamples<R> {
 /// current block, kept so their filters and sums run as a loop of their own
 /// after the block (the step loop's registers stay with the physics; the
 /// operations, hence the bits, are the same as point by point).
-#[derive(Default)]
 struct Deferred<R: Real> {
-    /// Step index of the first kept point.
+    /// Step index of the first kept point, and how many are kept.
     from: usize,
+    len: usize,
     a2: Vec<R>,
     v2: Vec<R>,
     f1: Vec<R>,
+    /// The applied force and its quadrature (empty without a force: zero).
     force: Vec<R>,
     force_q: Vec<R>,
 }
 
 impl<R: Real> Deferred<R> {
+    /// Room for one block of steps (and the last step's point).
+    fn new(has_force: bool) -> Self {
+        let n = BLOCK + 1;
+        let zero = R::splat(0.0);
+        Deferred {
+            from: 0,
+            len: 0,
+            a2: vec![zero; n],
+            v2: vec![zero; n],
+            f1: vec![zero; n],
+            force: vec![zero; if has_force { n } else { 0 }],
+            force_q: vec![zero; if has_force { n } else { 0 }],
+        }
+    }
+
     #[inline(always)]
-    fn push(&mut self, a2: R, v2: R, f1: R, force: R, force_q: R) {
-        self.a2.push(a2);
-        self.v2.push(v2);
-        self.f1.push(f1);
-        self.force.push(force);
-        self.force_q.push(force_q);
+    fn push(&mut self, a2: R, v2: R, f1: R, force: Option<(R, R)>) {
+        let i = self.len;
+        self.a2[i] = a2;
+        self.v2[i] = v2;
+        self.f1[i] = f1;
+        if let Some((f, q)) = force {
+            self.force[i] = f;
+            self.force_q[i] = q;
+        }
+        self.len = i + 1;
     }
 
     /// Runs the kept points through the filters into `acc` (those in the
     /// metric window, from step `first`) and empties the buffers.
     #[inline(always)]
     fn flush(&mut self, filters: &mut Filters<R>, acc: &mut Accumulator<R>, first: usize) {
-        for i in 0..self.a2.len() {
+        let zero = R::splat(0.0);
+        let forced = !self.force.is_empty();
+        for i in 0..self.len {
             let weighted: Weighted<R> = filters.step(self.a2[i], self.v2[i]);
             let k = self.from + i;
             if k >= first {
+                let (force, force_q) = if forced {
+                    (self.force[i], self.force_q[i])
+                } else {
+                    (zero, zero)
+                };
                 acc.record_standards(&StandardsPoint {
                     f1: self.f1[i],
-                    force: self.force[i],
-                    force_q: self.force_q[i],
+                    force,
+                    force_q,
                     weighted,
                     step: k as f64,
                 });
             }
         }
-        self.from += self.a2.len();
-        for v in [
-            &mut self.a2,
-            &mut self.v2,
-            &mut self.f1,
-            &mut self.force,
-            &mut self.force_q,
-        ] {
-            v.clear();
-        }
+        self.from += self.len;
+        self.len = 0;
     }
 }
 
@@ -453,7 +472,7 @@ pub fn run<R: Real, const N: usize>(
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
     let has_force = s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
-    let mut deferred = Deferred::<R>::default();
+    let mut deferred = Deferred::<R>::new(has_force);
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
@@ -547,8 +566,7 @@ pub fn run<R: Real, const N: usize>(
             out.a2,
             x[V2],
             out.f1,
-            force_at(j).unwrap_or(zero),
-            forces.as_ref().map_or(zero, |fs| fs.q[j]),
+            forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
         );
         if k >= first_metric_step {
             acc.record(&Point {
