@@ -268,6 +268,8 @@ def plan(
     plans = []
     for case in res["case"]:
         case = copy.deepcopy(case)
+        # The base-motion response of the mount: without the machine's own force.
+        case.pop("force", None)
         case["disturbance"] = {
             "kind": "harmonic",
             "amplitude": _amplitude(case.get("disturbance", {})),
