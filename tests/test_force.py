@@ -79,6 +79,18 @@ def test_force_errors_name_the_key(force, key, cls) -> None:
     assert e.value.key == key, e.value
 
 
+def test_a_random_phase_is_drawn_per_replicate() -> None:
+    force = {"kind": "unbalance", "me": 0.02, "f_start": 5.0, "f_end": 9.0, "ramp": 2.0}
+    cfg = mrsweep.load_config(
+        _with(run={**BASE["run"], "replications": 2}, force={**force, "phase": "random"})
+    )
+    a, b = (mrsweep.simulate(cfg, scenario=k).metrics for k in (0, 1))
+    # Another phase, another run-up transient; the same steady state
+    # (measured: 4.4e-7 apart, the transient's remnant after 1 s of hold).
+    assert a["f1_peak"] != b["f1_peak"]
+    assert a["force_transmissibility"] == pytest.approx(b["force_transmissibility"], rel=4.4e-6)
+
+
 def test_a_force_too_fast_for_dt_is_warned() -> None:
     cfg = mrsweep.load_config(
         _with(force={"kind": "harmonic", "amplitude": 1.0, "freq_hz": 2000.0}),
