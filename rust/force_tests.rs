@@ -229,6 +229,7 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
         demod_from: f64::INFINITY,
         demod_to: n as f64,
         mtvv_len: (1.0 / dt) as usize,
+        standards: true,
     };
     let mut acc = Accumulator::<f64>::new(|_| settings);
     for k in 0..n {
@@ -268,6 +269,31 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
         record(&mut acc, 1.0, k);
     }
     assert!(metric(&acc.lane(0).finish(dt), "mtvv").is_nan());
+}
+
+#[test]
+fn standards_off_leaves_the_other_metrics_bit_for_bit() {
+    let on = simulate(&shaken(10.0), 0, 0).unwrap();
+    let off = simulate(&shaken(10.0).with_opt("metrics.standards", "off"), 0, 0).unwrap();
+    let filtered = [
+        "v2_rms_iso10816",
+        "iso10816_zone",
+        "a2_wk_rms",
+        "a2_wd_rms",
+        "vdv",
+        "crest_factor",
+        "mtvv",
+    ];
+    for (j, name) in METRIC_NAMES.iter().enumerate() {
+        if filtered.contains(name) {
+            assert!(
+                on.metrics[j].is_finite() && off.metrics[j].is_nan(),
+                "{name}"
+            );
+        } else {
+            assert_eq!(on.metrics[j].to_bits(), off.metrics[j].to_bits(), "{name}");
+        }
+    }
 }
 
 #[test]

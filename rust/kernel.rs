@@ -376,11 +376,26 @@ impl<R: Real> Deferred<R> {
     /// Runs the kept points through the filters into `acc` (those in the
     /// metric window, from step `first`) and empties the buffers.
     #[inline(always)]
-    fn flush(&mut self, filters: &mut Filters<R>, acc: &mut Accumulator<R>, first: usize) {
+    fn flush(
+        &mut self,
+        filters: &mut Filters<R>,
+        acc: &mut Accumulator<R>,
+        first: usize,
+        standards: bool,
+    ) {
         let zero = R::splat(0.0);
         let forced = !self.force.is_empty();
+        let off = Weighted {
+            a_wk: zero,
+            a_wd: zero,
+            v_band: zero,
+        };
         for i in 0..self.len {
-            let weighted: Weighted<R> = filters.step(self.a2[i], self.v2[i]);
+            let weighted: Weighted<R> = if standards {
+                filters.step(self.a2[i], self.v2[i])
+            } else {
+                off
+            };
             let k = self.from + i;
             if k >= first {
                 let (force, force_q) = if forced {
@@ -421,6 +436,7 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
         demod_from,
         demod_to: n,
         mtvv_len: (1.0 / s.dt).round().max(1.0) as usize,
+        standards: s.metrics.standards,
     }
 }
 
@@ -473,6 +489,7 @@ pub fn run<R: Real, const N: usize>(
     let has_force = s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
     let mut deferred = Deferred::<R>::new(has_force);
+    let standards = s0.metrics.standards;
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
@@ -480,7 +497,7 @@ pub fn run<R: Real, const N: usize>(
 
     for k in 0..=n {
         if k % BLOCK == 0 && k > 0 {
-            deferred.flush(&mut filters, &mut acc, first_metric_step);
+            deferred.flush(&mut filters, &mut acc, first_metric_step, standards);
         }
         if k % BLOCK == 0 && k < n {
             block_start = k;
@@ -637,7 +654,7 @@ pub fn run<R: Real, const N: usize>(
         }
     }
 
-    deferred.flush(&mut filters, &mut acc, first_metric_step);
+    deferred.flush(&mut filters, &mut acc, first_metric_step, standards);
 
     (0..used)
         .map(|l| {

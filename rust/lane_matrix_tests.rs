@@ -199,7 +199,7 @@ fn force(p: Params, name: &str) -> Params {
 /// The force cases: each force under a passive and a sampled, delayed,
 /// noisy law, every damper and contact,
 /// on a harmonic and a random foundation; the 2-1000 Hz ISO 10816 band and
-/// rigid group-1 zones on some.
+/// rigid group-1 zones on some, the standards' metrics off on others.
 fn force_cases() -> Vec<(String, Params)> {
     let laws = ["passive", "hybrid-rate-delay-noise"];
     let mut out = Vec::new();
@@ -215,6 +215,8 @@ fn force_cases() -> Vec<(String, Params)> {
                     .with_opt("metrics.iso10816_band", "2-1000")
                     .with_opt("metrics.iso10816_support", "rigid")
                     .with("metrics.iso10816_group", 1.0);
+            } else if (i + f.len()) % 3 == 1 {
+                q = q.with_opt("metrics.standards", "off");
             }
             out.push((format!("{name}/force-{f}"), q));
         }

@@ -35,7 +35,7 @@ use crate::spring::{self, SpringKind};
 
 /// What a lane block must share, as a sort key: the time grid, metric
 /// window, sample schedule, delay, sub-steps, damper model and spring kind,
-/// whether a force acts on m2; then the live
+/// whether a force acts on m2 and the standards' metrics are on; then the live
 /// state width and whether some law reads a2 (so similar lanes cluster).
 pub type BlockKey = (
     u64,
@@ -45,7 +45,7 @@ pub type BlockKey = (
     usize,
     usize,
     (DamperKind, SpringKind),
-    bool,
+    (bool, bool),
     usize,
     bool,
 );
@@ -59,7 +59,7 @@ pub fn block_key(s: &Scenario) -> BlockKey {
         s.controller.delay_steps(),
         s.substeps,
         (s.mount.damper.kind(), spring::kind(s.mount.spring.as_ref())),
-        s.force.is_some(),
+        (s.force.is_some(), s.metrics.standards),
         live_states(s),
         s.controller.needs_acceleration(),
     )

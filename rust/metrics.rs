@@ -15,6 +15,8 @@ pub struct MetricConfig {
     pub zones: [f64; 3],
     /// Lower edge of the ISO 10816 velocity band (Hz).
     pub v_lo: f64,
+    /// Whether the standards' filtered metrics are computed (`metrics.standards`).
+    pub standards: bool,
 }
 
 impl MetricConfig {
@@ -26,6 +28,7 @@ impl MetricConfig {
         Ok(MetricConfig {
             zones: ISO10816_ZONES[group.clamp(1, 2) - 1][usize::from(!rigid)],
             v_lo: ISO10816_BAND_LO[b],
+            standards: p.pick("metrics.standards")? == "on",
         })
     }
 }
@@ -157,6 +160,9 @@ pub struct MetricSettings {
     pub demod_to: f64,
     /// Samples in the running RMS of the MTVV (1 s).
     pub mtvv_len: usize,
+    /// Whether the standards' filtered metrics are computed (one value per
+    /// block: rust/lanes.rs groups by it).
+    pub standards: bool,
 }
 
 /// The running sums of every metric, one per lane: the metrics' one copy of
@@ -203,6 +209,8 @@ struct Standards<R: Real> {
     ring_filled: usize,
     ring_sum: R,
     ring_max: R,
+    /// The standards' filtered metrics are kept (else only f1 and the demodulation).
+    on: bool,
     settings: Vec<MetricSettings>,
 }
 
@@ -217,12 +225,14 @@ impl<R: Real> Accumulator<R> {
     /// `mtvv_len` is the same: one time grid per block).
     pub fn new(settings: impl Fn(usize) -> MetricSettings) -> Self {
         let all: Vec<MetricSettings> = (0..R::WIDTH).map(&settings).collect();
-        let len = all[0].mtvv_len.max(1);
+        let on = all[0].standards;
+        let len = if on { all[0].mtvv_len.max(1) } else { 1 };
         Accumulator {
             std: Standards {
                 demod_from: R::from_fn(|l| all[l].demod_from),
                 demod_to: R::from_fn(|l| all[l].demod_to),
                 ring: vec![R::splat(0.0); len],
+                on,
                 settings: all,
                 ..Standards::default()
             },
@@ -308,6 +318,9 @@ impl<R: Real> Standards<R> {
         self.dem_f = R::select(inside, p.f1.mul_add(p.force, self.dem_f), self.dem_f);
         self.dem_q = R::select(inside, p.f1.mul_add(p.force_q, self.dem_q), self.dem_q);
         self.dem_p = R::select(inside, self.dem_p + fq, self.dem_p);
+        if !self.on {
+            return;
+        }
         let w = &p.weighted;
         self.v_band_sq = w.v_band.mul_add(w.v_band, self.v_band_sq);
         let wk2 = w.a_wk * w.a_wk;
@@ -357,6 +370,22 @@ impl LaneStandards {
         let t = if self.dem_p > 0.0 { t } else { f64::NAN };
         let v_band = (self.v_band_sq / n).sqrt();
         let wk_rms = (self.wk_sq / n).sqrt();
+        if !set.standards {
+            let nan = f64::NAN;
+            return [
+                (self.f1_sq / n).sqrt(),
+                self.f1_peak,
+                t,
+                20.0 * t.log10(),
+                nan,
+                nan,
+                nan,
+                nan,
+                nan,
+                nan,
+                nan,
+            ];
+        }
         [
             (self.f1_sq / n).sqrt(),
             self.f1_peak,

@@ -497,6 +497,7 @@ const METRICS: &[Key] = &[
     num("iso10816_group", between(1.0, 2.0), dflt(2.0), "", "ISO 10816-3 machine group: 1 large (> 300 kW), 2 medium (15-300 kW)")
         .typed(Type::Integer),
     choice("iso10816_support", &ISO10816_SUPPORTS, Default::Text("flexible"), "ISO 10816-3 support class: rigid or flexible (a resilient mount is flexible)"),
+    choice("standards", &["on", "off"], Default::Text("on"), "off: skip the ISO 2631-1 / ISO 10816 filters (their metrics NaN) for speed"),
 ];
 
 pub static SECTIONS: &[Section] = &[
