@@ -100,6 +100,15 @@ def test_a_force_too_fast_for_dt_is_warned() -> None:
     assert not quiet.warnings
 
 
+def test_standards_off_skips_the_filtered_metrics() -> None:
+    force = {"kind": "harmonic", "amplitude": AMP, "freq_hz": F_HZ}
+    on = mrsweep.simulate(_with(force=force)).metrics
+    off = mrsweep.simulate(_with(force=force, metrics={"standards": "off"})).metrics
+    assert math.isnan(off["a2_wk_rms"]) and math.isnan(off["iso10816_zone"])
+    assert off["f1_rms"] == on["f1_rms"] and off["z2_rms"] == on["z2_rms"]
+    assert off["force_transmissibility"] == on["force_transmissibility"]
+
+
 def test_metrics_errors_name_the_key() -> None:
     with pytest.raises(ConfigError) as e:
         mrsweep.load_config(_with(metrics={"iso10816_group": 3}))
