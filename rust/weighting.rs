@@ -11,9 +11,12 @@
 //!   the evaluation zones A–D of its Annex A (Tables A.1, A.2).
 //!
 //! Each analog section is discretised by the bilinear transform
-//! s = (2/dt)·(1 − z⁻¹)/(1 + z⁻¹) (stable at any dt; no prewarping, so
-//! scipy.signal.bilinear gives the same filter) and run in transposed direct
-//! form II.
+//! s = k·(1 − z⁻¹)/(1 + z⁻¹), stable at any dt, and run in transposed direct
+//! form II: the ISO 2631-1 sections with k = 2/dt (scipy.signal.bilinear's),
+//! the ISO 10816 band edges prewarped at their frequency, k = ω/tan(ω·dt/2)
+//! (scipy.signal.butter's with fs), so the band is 10–1000 Hz at any dt; an
+//! edge at or beyond the Nyquist frequency is left out (the sampling already
+//! removes what it would).
 
 use crate::real::Real;
 
@@ -139,7 +142,19 @@ impl Analog {
 
     /// The bilinear transform at step dt.
     pub fn discretise(&self, dt: f64) -> Biquad {
-        let k = 2.0 / dt;
+        self.bilinear(2.0 / dt)
+    }
+
+    /// The bilinear transform prewarped at f (the digital response equals
+    /// the analog one there: scipy.signal.butter(..., fs) for a Butterworth
+    /// edge); None when f is at or beyond the Nyquist frequency.
+    pub fn discretise_at(&self, dt: f64, f: f64) -> Option<Biquad> {
+        let half = std::f64::consts::PI * f * dt;
+        (half < 0.5 * std::f64::consts::PI).then(|| self.bilinear(w(f) / half.tan()))
+    }
+
+    /// s = k·(1 − z⁻¹)/(1 + z⁻¹).
+    fn bilinear(&self, k: f64) -> Biquad {
         let k2 = k * k;
         let [b0, b1, b2] = self.b;
         let [a0, a1, a2] = self.a;
@@ -175,6 +190,12 @@ pub struct Biquad {
     pub b: [f64; 3],
     pub a: [f64; 2],
 }
+
+/// y = x: a band edge the sampling cannot represent (at or above Nyquist).
+pub const IDENTITY: Biquad = Biquad {
+    b: [1.0, 0.0, 0.0],
+    a: [0.0, 0.0],
+};
 
 /// A section's coefficients, one per lane, and its two delay states.
 #[derive(Debug, Clone, Copy)]
@@ -244,8 +265,16 @@ impl<R: Real> Filters<R> {
             wk_t: at(Analog::transition(WK.f3, WK.f4, WK.q4)),
             wk_s: at(Analog::step(WK.f5, WK.q5, WK.f6, WK.q6)),
             wd_t: at(Analog::transition(WD.f3, WD.f4, WD.q4)),
-            v_hp: Section::gather(|l| Analog::highpass(v_lo(l)).discretise(dt)),
-            v_lp: at(Analog::lowpass(ISO10816_BAND_HI)),
+            // The ISO 10816 edges prewarped: the band is 10 (2) to 1000 Hz at any dt.
+            v_hp: Section::gather(|l| {
+                let f = v_lo(l);
+                Analog::highpass(f).discretise_at(dt, f).unwrap_or(IDENTITY)
+            }),
+            v_lp: Section::gather(|_| {
+                Analog::lowpass(ISO10816_BAND_HI)
+                    .discretise_at(dt, ISO10816_BAND_HI)
+                    .unwrap_or(IDENTITY)
+            }),
         }
     }
 
@@ -313,6 +342,33 @@ mod tests {
             let err = (got - want).abs() / want;
             // Measured: at most 9.8e-4 (Wk at 1 Hz; the tables round to three digits).
             assert!(err < 2e-3, "{f} Hz: {got} vs {want} ({err:e})");
+        }
+    }
+
+    #[test]
+    fn the_iso_10816_band_edges_are_at_3_db_at_any_step() {
+        // A 2nd-order Butterworth edge passes 1/√2 at its frequency; the other
+        // edge is two decades away.
+        for dt in [1e-4, 2.5e-4] {
+            for (lo, f) in [(10.0, 10.0), (2.0, 2.0), (10.0, 1000.0)] {
+                let mut filt = Filters::<f64>::new(dt, |_| lo);
+                let settle = (20.0 / dt) as usize;
+                let n = ((20.0f64).max(200.0 / f) / dt) as usize;
+                let (mut sy, mut sx) = (0.0, 0.0);
+                for k in 0..settle + n {
+                    let x = (std::f64::consts::TAU * f * k as f64 * dt).sin();
+                    let y = filt.step(0.0, x).v_band;
+                    if k >= settle {
+                        sy += y * y;
+                        sx += x * x;
+                    }
+                }
+                let gain = (sy / sx).sqrt();
+                let err = (gain * std::f64::consts::SQRT_2 - 1.0).abs();
+                // Measured: at most 4.4e-9, the other edge's own
+                // 1/sqrt(1 + (10/1000)^4) (prewarping puts each edge exactly).
+                assert!(err < 4.4e-8, "dt {dt}, {f} Hz: {gain}");
+            }
         }
     }
 

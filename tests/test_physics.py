@@ -298,9 +298,10 @@ def test_every_metric_is_its_definition_on_the_recorded_trace():
 
 def _standards_from_trace(tr, dt: float, first: int) -> dict[str, float]:
     """The ISO 2631-1 and ISO 10816 metrics of README's metric table, from the
-    standards' analog filters (ISO 2631-1:1997 Annex A; 2nd-order
-    Butterworth band edges) discretised by scipy.signal.bilinear and run over
-    the whole trace, then evaluated on the window k >= first."""
+    standards' analog filters (ISO 2631-1:1997 Annex A, discretised by
+    scipy.signal.bilinear; the ISO 10816 band's 2nd-order Butterworth edges
+    by scipy.signal.butter at fs) run over the whole trace, then evaluated on
+    the window k >= first."""
     from scipy.signal import bilinear, butter, lfilter
 
     fs, tau = 1.0 / dt, 2 * math.pi
@@ -327,7 +328,11 @@ def _standards_from_trace(tr, dt: float, first: int) -> dict[str, float]:
     band = [butter2(0.4, "highpass"), butter2(100.0, "lowpass")]
     wk = cascade(a2, [*band, transition(12.5, 12.5, 0.63), step(2.37, 0.91, 3.35, 0.91)])[first:]
     wd = cascade(a2, [*band, transition(2.0, 2.0, 0.63)])[first:]
-    vb = cascade(v2, [butter2(10.0, "highpass"), butter2(1000.0, "lowpass")])[first:]
+    # The ISO 10816 edges are prewarped: scipy's digital Butterworth design.
+    vb = v2
+    for f, kind in ((10.0, "highpass"), (1000.0, "lowpass")):
+        vb = lfilter(*butter(2, f, kind, fs=fs), vb)
+    vb = vb[first:]
     rms = lambda x: float(np.sqrt(np.mean(x**2)))
     n1 = round(1.0 / dt)
     running = np.convolve(wk**2, np.ones(n1), "valid") / n1
