@@ -16,11 +16,12 @@ use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
 use crate::damper::{DamperKind, BW_PHI, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
 use crate::integrator::{rk4_step, Stage};
-use crate::metrics::{Accumulator, Point, Status, N_METRICS};
+use crate::metrics::{Accumulator, MetricSettings, Point, StandardsPoint, Status, N_METRICS};
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
 use crate::state::K_LAG;
+use crate::weighting::{Filters, Weighted};
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
 /// (and the damper's lag) or all (and Bouc–Wen's internal states or the MR
@@ -275,12 +276,13 @@ impl<'a, R: Real> Base<'a, R> {
     }
 }
 
-/// The mount at an RK4 stage: base motion at t + h/2 and t + h, the held
-/// command.
+/// The mount at an RK4 stage: base motion and the force on m2 at t + h/2
+/// and t + h, the held command.
 struct MountStage<'a, R: Real> {
     mount: &'a MountConsts<R>,
     mid: (R, R),
     end: (R, R),
+    force: Option<(R, R)>,
     cmd: R,
     kcmd: R,
 }
@@ -289,7 +291,152 @@ impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
     #[inline(always)]
     fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
         let (z0, v0) = if end { self.end } else { self.mid };
-        self.mount.eval(x, z0, v0, self.cmd, self.kcmd, dx);
+        let force = self.force.map(|(m, e)| if end { e } else { m });
+        self.mount.eval(x, z0, v0, self.cmd, self.kcmd, force, dx);
+    }
+}
+
+/// The force on m2 of every lane at the half-step samples of the current
+/// block (F and its quadrature), filled lane by lane from rust/force.rs.
+struct ForceSamples<R: Real> {
+    f: Vec<R>,
+    q: Vec<R>,
+    fs: Vec<f64>,
+    qs: Vec<f64>,
+}
+
+impl<R: Real> ForceSamples<R> {
+    fn new(len: usize) -> Self {
+        ForceSamples {
+            f: vec![R::splat(0.0); len],
+            q: vec![R::splat(0.0); len],
+            fs: vec![0.0; len],
+            qs: vec![0.0; len],
+        }
+    }
+
+    fn refill<'a>(&mut self, lane: impl Fn(usize) -> &'a Scenario, t0: f64, step: f64, m: usize) {
+        for l in 0..R::WIDTH {
+            lane(l)
+                .force
+                .fill(t0, step, &mut self.fs[..m], &mut self.qs[..m]);
+            for j in 0..m {
+                self.f[j].set_lane(l, self.fs[j]);
+                self.q[j].set_lane(l, self.qs[j]);
+            }
+        }
+    }
+}
+
+/// The signals of the force and standards' metrics over the steps of the
+/// current block, kept so their filters and sums run as a loop of their own
+/// after the block (the step loop's registers stay with the physics; the
+/// operations, hence the bits, are the same as point by point).
+struct Deferred<R: Real> {
+    /// Step index of the first kept point, and how many are kept.
+    from: usize,
+    len: usize,
+    a2: Vec<R>,
+    v2: Vec<R>,
+    f1: Vec<R>,
+    /// The applied force and its quadrature (empty without a force: zero).
+    force: Vec<R>,
+    force_q: Vec<R>,
+}
+
+impl<R: Real> Deferred<R> {
+    /// Room for one block of steps (and the last step's point).
+    fn new(has_force: bool) -> Self {
+        let n = BLOCK + 1;
+        let zero = R::splat(0.0);
+        Deferred {
+            from: 0,
+            len: 0,
+            a2: vec![zero; n],
+            v2: vec![zero; n],
+            f1: vec![zero; n],
+            force: vec![zero; if has_force { n } else { 0 }],
+            force_q: vec![zero; if has_force { n } else { 0 }],
+        }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, a2: R, v2: R, f1: R, force: Option<(R, R)>) {
+        let i = self.len;
+        self.a2[i] = a2;
+        self.v2[i] = v2;
+        self.f1[i] = f1;
+        if let Some((f, q)) = force {
+            self.force[i] = f;
+            self.force_q[i] = q;
+        }
+        self.len = i + 1;
+    }
+
+    /// Runs the kept points through the filters into `acc` (those in the
+    /// metric window, from step `first`) and empties the buffers.
+    #[inline(always)]
+    fn flush(
+        &mut self,
+        filters: &mut Filters<R>,
+        acc: &mut Accumulator<R>,
+        first: usize,
+        standards: bool,
+    ) {
+        let zero = R::splat(0.0);
+        let forced = !self.force.is_empty();
+        let off = Weighted {
+            a_wk: zero,
+            a_wd: zero,
+            v_band: zero,
+        };
+        for i in 0..self.len {
+            let weighted: Weighted<R> = if standards {
+                filters.step(self.a2[i], self.v2[i])
+            } else {
+                off
+            };
+            let k = self.from + i;
+            if k >= first {
+                let (force, force_q) = if forced {
+                    (self.force[i], self.force_q[i])
+                } else {
+                    (zero, zero)
+                };
+                acc.record_standards(&StandardsPoint {
+                    f1: self.f1[i],
+                    force,
+                    force_q,
+                    weighted,
+                    step: k as f64,
+                });
+            }
+        }
+        self.from += self.len;
+        self.len = 0;
+    }
+}
+
+/// The metrics' settings of scenario `s` whose window opens at step
+/// `first`: its ISO 10816 zones, and the steps over which the transmitted
+/// force is demodulated — the last whole periods of a single-tone force
+/// inside the window (after an unbalance's run-up).
+pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
+    let n = s.n_steps as f64;
+    let mut demod_from = f64::INFINITY;
+    if let Some((f, from)) = s.force.tone() {
+        let t0 = (first as f64 * s.dt).max(from);
+        let whole = ((n * s.dt - t0) * f * (1.0 + 1e-12)).floor();
+        if whole >= 1.0 {
+            demod_from = n - (whole / (f * s.dt)).round();
+        }
+    }
+    MetricSettings {
+        zones: s.metrics.zones,
+        demod_from,
+        demod_to: n,
+        mtvv_len: (1.0 / s.dt).round().max(1.0) as usize,
+        standards: s.metrics.standards,
     }
 }
 
@@ -337,24 +484,36 @@ pub fn run<R: Real, const N: usize>(
     let mut kcmd = zero;
     let mut samples = 0u64;
     let mut next_sample = 0usize;
-    let mut acc = Accumulator::<R>::default();
+    let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
+    let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
+    let has_force = s0.force.is_some();
+    let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
+    let mut deferred = Deferred::<R>::new(has_force);
+    let standards = s0.metrics.standards;
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
     let mut block_start = 0usize;
 
     for k in 0..=n {
+        if k % BLOCK == 0 && k > 0 {
+            deferred.flush(&mut filters, &mut acc, first_metric_step, standards);
+        }
         if k % BLOCK == 0 && k < n {
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
             base.refill(k, k as f64 * dt, 0.5 * h, m);
+            if let Some(fs) = forces.as_mut() {
+                fs.refill(lane, k as f64 * dt, 0.5 * h, m);
+            }
         }
         let j = per_step * (k - block_start);
         let (z0, v0) = base.at(j);
+        let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
-            let o = mount.eval(&x, z0, v0, cmd, kcmd, &mut scratch);
+            let o = mount.eval(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
             (o.a2, o.damper_force)
         } else {
             (zero, zero)
@@ -394,7 +553,7 @@ pub fn run<R: Real, const N: usize>(
                     R::from_fn(|l| {
                         let s = lane(l);
                         let spring = s.mount.spring.as_ref().expect("every lane has one");
-                        spring.excitation_hz(&s.disturbance, t)
+                        spring.excitation_hz(&s.disturbance, &s.force, t)
                     })
                 } else {
                     zero
@@ -420,7 +579,13 @@ pub fn run<R: Real, const N: usize>(
                 x[BW_PHI] = zero;
             }
         }
-        let out = mount.eval(&x, z0, v0, cmd, kcmd, &mut k1);
+        let out = mount.eval(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
+        deferred.push(
+            out.a2,
+            x[V2],
+            out.f1,
+            forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
+        );
         if k >= first_metric_step {
             acc.record(&Point {
                 z0,
@@ -459,7 +624,7 @@ pub fn run<R: Real, const N: usize>(
             let jj = j + 2 * s;
             if s > 0 {
                 let (zs, vs) = base.at(jj);
-                mount.eval(&x, zs, vs, cmd, kcmd, &mut k1);
+                mount.eval(&x, zs, vs, cmd, kcmd, force_at(jj), &mut k1);
             }
             let (zm, vm) = base.at(jj + 1);
             let (ze, ve) = base.at(jj + 2);
@@ -468,6 +633,7 @@ pub fn run<R: Real, const N: usize>(
                 mount: &mount,
                 mid: (zm, vm),
                 end: (ze, ve),
+                force: forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
                 cmd,
                 kcmd,
             };
@@ -490,6 +656,8 @@ pub fn run<R: Real, const N: usize>(
             break;
         }
     }
+
+    deferred.flush(&mut filters, &mut acc, first_metric_step, standards);
 
     (0..used)
         .map(|l| {
