@@ -257,10 +257,27 @@ def write_parquet_atomic(table: pa.Table, path: Path) -> str:
     return content_digest(data)
 
 
-def write_json_atomic(obj: Any, path: Path) -> None:
-    tmp = tmp_name(path)
+#: A manifest file is padded with trailing spaces (valid JSON) to a whole number
+#: of these blocks, one spare: on a full disk its status and error still fit in
+#: place (Manifest.write).
+MANIFEST_SLACK = 4096
+
+
+def _json_text(obj: Any, pad_to: int = 0, compact: bool = False) -> str:
     # Strict JSON (readable by jq, JavaScript, ...): see _jsonable for ±inf and NaN.
-    text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
+    if compact:
+        text = json.dumps(_jsonable(obj), separators=(",", ":"), allow_nan=False) + "\n"
+    else:
+        text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
+    if pad_to:
+        n = len(text.encode("utf-8"))
+        text += " " * (pad_to - n % pad_to + pad_to)
+    return text
+
+
+def write_json_atomic(obj: Any, path: Path, pad_to: int = 0) -> None:
+    tmp = tmp_name(path)
+    text = _json_text(obj, pad_to)
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
@@ -388,18 +405,26 @@ class Manifest:
     def write(self) -> None:
         path = self.root / MANIFEST
         try:
-            write_json_atomic(self.data, path)
+            write_json_atomic(self.data, path, pad_to=MANIFEST_SLACK)
         except OSError as e:
             if e.errno not in (errno.ENOSPC, errno.EDQUOT) or not path.is_file():
                 raise
             # A full disk: the temporary copy found no room, but the manifest's
-            # own blocks are there; rewriting it in place is what lets a failed
-            # run say so (and why).
-            text = json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
+            # own blocks are there, with a spare one; rewriting it in place,
+            # within its size, is what lets a failed run say so (and why).
+            size = path.stat().st_size
+            for compact in (False, True):
+                data = _json_text(self.data, compact=compact).encode("utf-8")
+                if len(data) <= size:
+                    break
+            else:
+                raise  # it would not fit: keep the last complete manifest
+            data += b" " * (size - len(data))
             fd = os.open(path, os.O_WRONLY)
             try:
-                os.pwrite(fd, text.encode("utf-8"), 0)
-                os.ftruncate(fd, len(text.encode("utf-8")))
+                view = memoryview(data)
+                while view:
+                    view = view[os.pwrite(fd, view, len(data) - len(view)) :]
                 os.fsync(fd)
             finally:
                 os.close(fd)
@@ -479,7 +504,9 @@ def check_file_target(path: Path, key: str, *, overwrite: bool = True) -> None:
     if not parent.is_dir():
         anc = _nearest_existing(parent)
         why = "does not exist" if anc.is_dir() else f"is not a directory ({str(anc)!r} is a file)"
-        raise OutputPathError(key, f"cannot write {str(path)!r}: the directory {str(parent)!r} {why}")
+        raise OutputPathError(
+            key, f"cannot write {str(path)!r}: the directory {str(parent)!r} {why}"
+        )
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputPathError(key, f"cannot write {str(path)!r}: {str(parent)!r} is not writable")
     if not overwrite and os.path.lexists(path):
