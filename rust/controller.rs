@@ -55,6 +55,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::damper::{Damper, DamperModel};
 use crate::error::{Error, Result};
+use crate::model_laws::{ModelConsts, ModelLaw, ModelState};
 use crate::params::Params;
 use crate::real::Real;
 use crate::rng::{keyed, STREAM_SENSOR_NOISE};
@@ -200,8 +201,10 @@ pub enum Law {
     Pid(Pid),
     /// Skyhook, groundhook or hybrid on the measured v1, v2.
     SemiActive(SemiActive),
-    /// Maximum energy dissipation, ADD or PDD (see [`Switching`]).
+    /// Maximum energy dissipation, ADD, SH-ADD or PDD (see [`Switching`]).
     Switching(Switching),
+    /// Clipped-optimal, Lyapunov, modulated friction (rust/model_laws.rs).
+    Model(ModelLaw),
 }
 
 /// The switching laws of the semi-active literature, on the stroke rate
@@ -214,6 +217,10 @@ pub enum Law {
 ///   Bingham force too has ṡ's sign: it holds i_max; Bouc–Wen switches).
 /// - `add`: acceleration-driven damper (Savaresi et al. 2005): cmd_max when
 ///   a2·ṡ > 0, else off.
+/// - `sh-add`: mixed skyhook–ADD (Savaresi & Spelta 2007): the skyhook test
+///   v2·ṡ > 0 where ż2² − α²·z̈2² > 0 (below the crossover frequency), else
+///   the ADD test a2·ṡ > 0; α = 1/(2π·`f_cross`), f_cross by default
+///   √2·√(c2/m2)/(2π) (element 2's invariant-point frequency).
 /// - `pdd`: power-driven damper (Morselli & Zanasi 2008): the coefficient
 ///   that cancels element 2's spring power, β2 = clip(−k·s/ṡ, β_min, β_max)
 ///   with s = z2 − z1 and k = `k_pdd` (default plant.c2), never negative;
@@ -223,6 +230,7 @@ pub enum Switching {
     MaxEnergy,
     Add,
     Pdd { k: f64 },
+    ShAdd { alpha: f64 },
 }
 
 #[derive(Debug, Clone)]
@@ -241,6 +249,8 @@ pub struct Controller {
     noise_rms: f64,
     rng: ChaCha8Rng,
     cmd: f64,
+    /// The model-based laws' state between samples (scalar path).
+    model_state: ModelState<f64>,
 }
 
 impl Controller {
@@ -273,8 +283,11 @@ impl Controller {
             "skyhook" | "groundhook" | "hybrid" => {
                 Law::SemiActive(semi_active_from_params(p, damper, law_name)?)
             }
-            "max-energy" | "add" | "pdd" => {
+            "max-energy" | "add" | "pdd" | "sh-add" => {
                 Law::Switching(switching_from_params(p, damper, law_name)?)
+            }
+            "clipped-optimal" | "lyapunov" | "modulated-friction" => {
+                Law::Model(ModelLaw::from_params(p, law_name)?)
             }
             _ => {
                 let n = p.get("controller.n")?;
@@ -348,6 +361,7 @@ impl Controller {
             noise_rms,
             rng: keyed(seed, STREAM_SENSOR_NOISE),
             cmd: 0.0,
+            model_state: ModelState::default(),
         })
     }
 
@@ -357,7 +371,8 @@ impl Controller {
         let viscous = matches!(self.damper.model, DamperModel::Viscous);
         match &self.law {
             Law::Pid(pid) => pid.measure == Measure::A2,
-            Law::Switching(Switching::Add) => true,
+            Law::Switching(Switching::Add | Switching::ShAdd { .. }) => true,
+            Law::Model(law) => law.needs_force(viscous),
             // The same evaluation gives the damper's force.
             Law::Switching(Switching::MaxEnergy) => !viscous,
             _ => false,
@@ -366,7 +381,10 @@ impl Controller {
 
     /// Whether each sample reads two velocities (two noise draws).
     fn reads_velocities(&self) -> bool {
-        matches!(self.law, Law::SemiActive(_) | Law::Switching(_))
+        matches!(
+            self.law,
+            Law::SemiActive(_) | Law::Switching(_) | Law::Model(_)
+        )
     }
 
     /// The command held now.
@@ -402,17 +420,18 @@ impl Controller {
         let semi = self.reads_velocities();
         let (noise, noise_v1) = sensor_noise(self.noise_rms, &mut self.rng, semi);
         let consts = LawConsts::<f64>::gather(|_| self, self.period);
-        let mut state = PidState::default();
+        let mut state = PidState {
+            model: self.model_state,
+            ..PidState::default()
+        };
         if let Law::Pid(pid) = &self.law {
-            state = PidState {
-                integral: pid.integral,
-                filter: pid.filter,
-            };
+            (state.integral, state.filter) = (pid.integral, pid.filter);
         }
         let cmd = consts.sample(&mut state, m, noise, noise_v1);
         if let Law::Pid(pid) = &mut self.law {
             (pid.integral, pid.filter) = (state.integral, state.filter);
         }
+        self.model_state = state.model;
         cmd
     }
 }
@@ -420,7 +439,13 @@ impl Controller {
 fn semi_active_from_params(p: &Params, damper: &Damper, law: &str) -> Result<SemiActive> {
     let variant = match p.pick("controller.variant")? {
         "continuous" => Variant::Continuous,
-        _ => Variant::OnOff,
+        "on-off" => Variant::OnOff,
+        other => {
+            return Err(Error::config(
+                "controller.variant",
+                format!("must be \"continuous\" or \"on-off\" for controller.law = \"{law}\", got {other:?}"),
+            ))
+        }
     };
     // Skyhook is the hybrid at α = 1, groundhook at α = 0.
     let alpha = match law {
@@ -479,10 +504,21 @@ fn switching_from_params(p: &Params, damper: &Damper, law: &str) -> Result<Switc
             format!("must be finite for controller.law = \"{law}\" (it switches to beta_max)"),
         ));
     }
-    Ok(if law == "add" {
-        Switching::Add
-    } else {
-        Switching::MaxEnergy
+    Ok(match law {
+        "add" => Switching::Add,
+        "sh-add" => {
+            let f_cross = match p.get_opt("controller.f_cross")? {
+                Some(f) => f,
+                None => {
+                    let w2 = (p.get("plant.c2")? / p.get("plant.m2")?).sqrt();
+                    std::f64::consts::SQRT_2 * w2 / std::f64::consts::TAU
+                }
+            };
+            Switching::ShAdd {
+                alpha: 1.0 / (std::f64::consts::TAU * f_cross),
+            }
+        }
+        _ => Switching::MaxEnergy,
     })
 }
 
@@ -505,11 +541,13 @@ pub fn sensor_noise(rms: f64, rng: &mut ChaCha8Rng, semi_active: bool) -> (f64, 
 
 // ------------------------------------------------ the laws, generic over Real
 
-/// A PID's integrator and derivative filter, one per lane.
+/// A PID's integrator and derivative filter, one per lane (and the
+/// model-based laws' state, rust/model_laws.rs).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct PidState<R: Real> {
     pub integral: R,
     pub filter: R,
+    pub model: ModelState<R>,
 }
 
 /// A PID's gains, one per lane (zero for lanes of another law).
@@ -587,7 +625,7 @@ pub struct RangeConsts<R: Real> {
     pub hi: R,
     /// Viscous damper: semi-active laws command coefficients.
     pub viscous: bool,
-    off: R,
+    pub off: R,
     on: R,
 }
 
@@ -694,6 +732,9 @@ pub struct SwitchConsts<R: Real> {
     add: R::Mask,
     pdd: R::Mask,
     k_pdd: R,
+    sh_add: R::Mask,
+    /// SH-ADD's α² (s²).
+    alpha2: R,
 }
 
 impl<R: Real> SwitchConsts<R> {
@@ -703,6 +744,11 @@ impl<R: Real> SwitchConsts<R> {
             pdd: R::mask_from_fn(|l| matches!(law(l), Some(Switching::Pdd { .. }))),
             k_pdd: R::from_fn(|l| match law(l) {
                 Some(Switching::Pdd { k }) => *k,
+                _ => 0.0,
+            }),
+            sh_add: R::mask_from_fn(|l| matches!(law(l), Some(Switching::ShAdd { .. }))),
+            alpha2: R::from_fn(|l| match law(l) {
+                Some(Switching::ShAdd { alpha }) => alpha * alpha,
                 _ => 0.0,
             }),
         }
@@ -722,7 +768,12 @@ impl<R: Real> SwitchConsts<R> {
         let add = R::select((m.a2 * ds).gt(zero), r.hi, r.off);
         let c = -self.k_pdd * (m.z2 - m.z1) * ds / (ds * ds).max(R::splat(V_EPS * V_EPS));
         let pdd = c.max(zero).clamp_to(r.lo, r.hi);
-        R::select(self.pdd, pdd, R::select(self.add, add, max_energy))
+        let out = R::select(self.pdd, pdd, R::select(self.add, add, max_energy));
+        // SH-ADD: skyhook's test below the crossover, ADD's above.
+        let low = (v2 * v2).gt(self.alpha2 * (m.a2 * m.a2));
+        let sky = R::select((v2 * ds).gt(zero), r.hi, r.off);
+        let sh_add = R::select(low, sky, add);
+        R::select(self.sh_add, sh_add, out)
     }
 }
 
@@ -738,6 +789,9 @@ pub struct LawConsts<R: Real> {
     is_switch: R::Mask,
     any_switch: bool,
     switch: SwitchConsts<R>,
+    is_model: R::Mask,
+    any_model: bool,
+    model: ModelConsts<R>,
     period: R,
     pub pid: PidConsts<R>,
     semi: SemiConsts<R>,
@@ -760,8 +814,15 @@ impl<R: Real> LawConsts<R> {
             Law::Switching(s) => Some(s),
             _ => None,
         };
+        let model = |l: usize| match law(l) {
+            Law::Model(m) => Some(m),
+            _ => None,
+        };
         let lanes = 0..R::WIDTH;
         LawConsts {
+            is_model: R::mask_from_fn(|l| model(l).is_some()),
+            any_model: lanes.clone().any(|l| model(l).is_some()),
+            model: ModelConsts::gather(model),
             is_switch: R::mask_from_fn(|l| switch(l).is_some()),
             any_switch: lanes.clone().any(|l| switch(l).is_some()),
             switch: SwitchConsts::gather(switch),
@@ -802,6 +863,10 @@ impl<R: Real> LawConsts<R> {
             let v1 = m.v1 + noise_v1;
             let u = self.switch.command(m, v1, v2, r);
             cmd = R::select(self.is_switch, u, cmd);
+        }
+        if self.any_model {
+            let u = self.model.command(&mut pid.model, m, noise, noise_v1, r);
+            cmd = R::select(self.is_model, u, cmd);
         }
         cmd
     }

@@ -98,7 +98,80 @@ fn law(p: Params, name: &str, native: bool) -> Params {
         "pdd-k" => p
             .with_opt("controller.law", "pdd")
             .with("controller.k_pdd", 3e4),
+        "sh-add" => p.with_opt("controller.law", "sh-add"),
+        "sh-add-rate-delay-noise" => {
+            rdn(p.with_opt("controller.law", "sh-add")).with("controller.f_cross", 8.0)
+        }
+        "clipped-optimal" => optimal(p, "lqr"),
+        "clipped-optimal-lqg-rate-delay-noise" => rdn(optimal(p, "lqg")),
+        "lyapunov" => with_derived(
+            p.with_opt("controller.law", "lyapunov"),
+            "controller.lyap_pb",
+            &LYAP_PB,
+        ),
+        "modulated-friction-rate-delay-noise" => {
+            rdn(p.with_opt("controller.law", "modulated-friction")).with("controller.g_n", 5e4)
+        }
         _ => unreachable!("{name}"),
+    }
+}
+
+/// The reference plant's designs (python/mrsweep/optimal.py, w_z2 = 1,
+/// w_force = 1e-9; the Kalman filter at h = 1e-4 s with its default noise).
+const GAIN_K: [f64; 4] = [-626.14230653, -14.95070194, -2484.56731312, -1633.90084362];
+const KF_PHI: [f64; 16] = [
+    3.96751627e-01,
+    6.74411795e-05,
+    6.03093303e-01,
+    3.23982294e-05,
+    -2.17071468e+03,
+    8.69149625e-01,
+    2.16690482e+03,
+    1.26845531e-01,
+    5.31707552e-02,
+    3.10457140e-06,
+    9.46824789e-01,
+    9.68908564e-05,
+    2.57948869e-02,
+    1.50614648e-06,
+    -2.57970486e-02,
+    9.99998492e-01,
+];
+const KF_GAMMA: [f64; 12] = [
+    4.15991329e-07,
+    2.07958015e-04,
+    -5.19895037e-01,
+    1.49605145e-03,
+    7.47077810e-01,
+    -1.86769453e+03,
+    -3.66790671e-08,
+    -1.83357590e-05,
+    4.58393976e-02,
+    -1.90203836e-07,
+    4.89748743e-06,
+    -1.22437186e-02,
+];
+const LYAP_PB: [f64; 4] = [-1.00275e-02, 1.81875e-06, -2.5e-06, -2.73374687e-02];
+
+pub(crate) fn with_derived(mut p: Params, name: &str, values: &[f64]) -> Params {
+    for (i, v) in values.iter().enumerate() {
+        p.set(&format!("{name}.{i}"), *v);
+    }
+    p
+}
+
+pub(crate) fn optimal(p: Params, variant: &str) -> Params {
+    let p = with_derived(
+        p.with_opt("controller.law", "clipped-optimal")
+            .with_opt("controller.variant", variant),
+        "controller.gain_k",
+        &GAIN_K,
+    );
+    if variant == "lqg" {
+        let p = with_derived(p, "controller.kf_phi", &KF_PHI);
+        with_derived(p, "controller.kf_gamma", &KF_GAMMA)
+    } else {
+        p
     }
 }
 
@@ -168,6 +241,17 @@ const SWITCHING_LAWS: [&str; 6] = [
     "pdd",
     "pdd-rate-delay-noise",
     "pdd-k",
+];
+
+/// The laws of rust/model_laws.rs and SH-ADD, added after the golden file
+/// too.
+const MODEL_LAWS: [&str; 6] = [
+    "sh-add",
+    "sh-add-rate-delay-noise",
+    "clipped-optimal",
+    "clipped-optimal-lqg-rate-delay-noise",
+    "lyapunov",
+    "modulated-friction-rate-delay-noise",
 ];
 
 /// Every case's name and base parameters.
@@ -354,6 +438,24 @@ fn switching_laws_batch_equals_simulate_on_every_case_and_isa() {
     let cases = cases_of(&SWITCHING_LAWS);
     // Three laws on four dampers, three PDD cases on the two viscous ones.
     assert_eq!(cases.len(), (3 * 4 + 3 * 2) * 16);
+    assert_batch_equals_simulate(&cases);
+}
+
+#[test]
+fn model_laws_batch_equals_simulate_on_every_case_and_isa() {
+    let cases = cases_of(&MODEL_LAWS);
+    assert_eq!(cases.len(), 6 * 4 * 16);
+    // Not a comparison of NaNs: the laws keep the mount bounded.
+    let rows: Vec<Vec<u64>> = cases.iter().flat_map(|(_, p)| simulate_case(p)).collect();
+    let ok = rows.iter().filter(|r| r[r.len() - 2] == 0).count();
+    // (31 of 1152 diverge: Bouc–Wen under the shock and the bump, past its
+    // damper.v_ref stroke rate, as the older laws do there.)
+    assert!(
+        ok >= rows.len() * 95 / 100,
+        "{} of {} diverged",
+        rows.len() - ok,
+        rows.len()
+    );
     assert_batch_equals_simulate(&cases);
 }
 

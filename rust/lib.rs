@@ -13,6 +13,7 @@ pub mod kernel;
 pub mod lanes;
 pub mod metrics;
 pub mod model;
+pub mod model_laws;
 pub mod params;
 pub mod real;
 pub mod rng;

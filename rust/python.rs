@@ -241,6 +241,11 @@ fn schema_py(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         measure.set_item(*k, *u)?;
     }
     out.set_item("measure_units", measure)?;
+    let derived = PyDict::new(py);
+    for (name, count) in schema::DERIVED {
+        derived.set_item(*name, *count)?;
+    }
+    out.set_item("derived", derived)?;
     Ok(out)
 }
 

@@ -296,8 +296,34 @@ pub const LAWS: &[&str] = &[
     "max-energy",
     "add",
     "pdd",
+    "sh-add",
+    "clipped-optimal",
+    "lyapunov",
+    "modulated-friction",
 ];
-const SEMI_ACTIVE: &[&str] = &["skyhook", "groundhook", "hybrid"];
+const WITH_VARIANT: &[&str] = &["skyhook", "groundhook", "hybrid", "clipped-optimal"];
+const ON_STATE: &[&str] = &["clipped-optimal", "lyapunov"];
+const OPTIMAL: &[&str] = &["clipped-optimal"];
+
+/// Parameters the Python loader derives (`python/mrsweep/optimal.py`: the
+/// gains of the model-based laws, rust/model_laws.rs) and the core reads as
+/// `<name>.<i>`, i < count: not config keys (a config naming one is refused
+/// as unknown), so not in the tables above.
+pub const DERIVED: &[(&str, usize)] = &[
+    ("controller.gain_k", 4),
+    ("controller.kf_phi", 16),
+    ("controller.kf_gamma", 12),
+    ("controller.lyap_pb", 4),
+];
+
+/// Whether `dotted` is a derived parameter's element.
+pub fn is_derived(dotted: &str) -> bool {
+    dotted.rsplit_once('.').is_some_and(|(name, i)| {
+        DERIVED
+            .iter()
+            .any(|(n, count)| *n == name && i.parse::<usize>().is_ok_and(|i| i < *count))
+    })
+}
 const MR: &[&str] = &["bingham", "bouc-wen"];
 const BW: &[&str] = &["bouc-wen"];
 const PRESET: Default = unset("from damper.preset");
@@ -410,8 +436,8 @@ const CONTROLLER: &[Key] = &[
     num("kb", NON_NEGATIVE, dflt(1.0), "measure/command", "back-calculation gain: dI/dt = e + kb*(u_sat - u) (h*kb*|ki| < 2)")
         .only(&["pid"]),
     choice("measure", &["z2", "z2-z0", "v2", "a2"], Default::Text("z2"), "signal the PID drives to zero").only(&["pid"]),
-    choice("variant", &["continuous", "on-off"], Default::Text("continuous"), "continuous gains or on-off switching")
-        .only(SEMI_ACTIVE),
+    choice("variant", &["continuous", "on-off", "lqr", "lqg"], Default::Text("continuous"), "skyhook family: continuous or on-off; clipped-optimal: lqr (full state, its default) or lqg (Kalman estimate from a2 and stroke)")
+        .only(WITH_VARIANT),
     num("c_sky", NON_NEGATIVE, unset("the viscous beta_max when finite, else required where used"), "N*s/m", "sky-hook gain (on v2)")
         .only(&["skyhook", "hybrid"]),
     num("c_ground", NON_NEGATIVE, unset("the viscous beta_max when finite, else required where used"), "N*s/m", "ground-hook gain (on v1)")
@@ -419,6 +445,25 @@ const CONTROLLER: &[Key] = &[
     num("alpha", UNIT_INTERVAL, dflt(0.5), "1", "hybrid blend: 1 sky-hook, 0 ground-hook").only(&["hybrid"]),
     num("k_pdd", NON_NEGATIVE, unset("plant.c2"), "N/m", "power-driven damper: beta2 = clip(-k_pdd*s/s_dot); viscous only")
         .only(&["pdd"]),
+    num("f_cross", POSITIVE, unset("sqrt(2)*sqrt(c2/m2)/(2*pi)"), "Hz", "SH-ADD crossover: skyhook's test below, ADD's above")
+        .only(&["sh-add"]),
+    num("g_n", NON_NEGATIVE, unset("plant.c2"), "N/m", "modulated friction: force g_n*|s held at the last zero of s_dot|")
+        .only(&["modulated-friction"]),
+    num("q_z1", NON_NEGATIVE, unset("0 (clipped-optimal), 1 (lyapunov)"), "1/m^2", "state weight on z1 (LQR cost; Lyapunov Q)")
+        .only(ON_STATE).driver(),
+    num("q_v1", NON_NEGATIVE, unset("0 (clipped-optimal), 1 (lyapunov)"), "s^2/m^2", "state weight on v1").only(ON_STATE).driver(),
+    num("q_z2", NON_NEGATIVE, unset("0 (clipped-optimal), 1 (lyapunov)"), "1/m^2", "state weight on z2").only(ON_STATE).driver(),
+    num("q_v2", NON_NEGATIVE, unset("0 (clipped-optimal), 1 (lyapunov)"), "s^2/m^2", "state weight on v2").only(ON_STATE).driver(),
+    num("w_z2", NON_NEGATIVE, dflt(1.0), "1/m^2", "LQR output weight on z2").only(OPTIMAL).driver(),
+    num("w_a2", NON_NEGATIVE, dflt(0.0), "s^4/m^2", "LQR output weight on a2").only(OPTIMAL).driver(),
+    num("w_stroke", NON_NEGATIVE, dflt(0.0), "1/m^2", "LQR output weight on the stroke z2 - z1").only(OPTIMAL).driver(),
+    num("w_force", POSITIVE, dflt(1e-9), "1/N^2", "LQR weight on the damper force").only(OPTIMAL).driver(),
+    num("kf_w", POSITIVE, dflt(10.0), "m^2/s^3", "Kalman model: white acceleration noise on m1 (the base motion), intensity")
+        .only(OPTIMAL).driver(),
+    num("kf_a2_rms", POSITIVE, unset("sensor_noise_rms if > 0, else 0.01"), "m/s^2", "Kalman model: a2 sensor noise per sample")
+        .only(OPTIMAL).driver(),
+    num("kf_stroke_rms", POSITIVE, unset("sensor_noise_rms if > 0, else 1e-5"), "m", "Kalman model: stroke sensor noise per sample")
+        .only(OPTIMAL).driver(),
 ];
 
 const TONE: &[&str] = &["harmonic", "chirp"];
@@ -530,6 +575,7 @@ pub fn lookup(dotted: &str) -> Option<&'static Key> {
 /// Whether the core accepts `dotted` as a parameter name.
 pub fn is_known(dotted: &str) -> bool {
     lookup(dotted).is_some()
+        || is_derived(dotted)
         || dotted
             .strip_prefix("disturbance.")
             .is_some_and(|c| RECORDED_COLUMNS.contains(&c))

@@ -148,6 +148,7 @@ class CaseBuilder:
         order = self.run.vals.order + self._declaration_order()
         nums = {**self.run.vals.nums, **v.nums}
         axes = [nums[k].axis for k in order if k in nums and nums[k].axis is not None]
+        self._derive_gains(params, nums)
         case = Case(
             name=self.src.name,
             index=self.src.index,
@@ -345,6 +346,20 @@ class CaseBuilder:
                 f"damper command range [{lo!r}, {hi!r}] {unit} allows negative or unbounded "
                 f"commands: idealised actuator, not an MR damper{self._in_case()}"
             )
+        variant = v.options.get("controller.variant")
+        if law == "clipped-optimal":
+            if "variant" not in raw:
+                variant = out["variant"] = v.options["controller.variant"] = "lqr"
+            if variant not in ("lqr", "lqg"):
+                raise ConfigError(
+                    name_of("variant"),
+                    f'must be "lqr" or "lqg" for controller.law = "clipped-optimal", got {variant!r}',
+                )
+        elif variant in ("lqr", "lqg"):
+            raise ConfigError(
+                name_of("variant"),
+                f'must be "continuous" or "on-off" for controller.law = {law!r}, got {variant!r}',
+            )
         rate = v.ext("controller.rate_hz")
         dt = self.run.vals.ext("run.dt")
         assert dt is not None
@@ -353,6 +368,23 @@ class CaseBuilder:
                 name_of("rate_hz"),
                 f"the controller period 1/rate_hz = {1.0 / rate[1]:.6g} s must be >= run.dt = {dt[1]:.6g} s",
             )
+
+    def _derive_gains(self, params: dict[str, float], nums: Mapping[str, Any]) -> None:
+        """The model-based laws' gains, solved once per case (mrsweep.optimal)."""
+        law = self.vals.options["controller.law"]
+        if law not in ("clipped-optimal", "lyapunov"):
+            return
+        from mrsweep.optimal import design_keys, derived_params  # scipy: only when used
+
+        for k in design_keys(law):
+            n = nums.get(k)
+            if n is not None and n.axis is not None:
+                raise ConfigError(
+                    self.name_of(*k.split(".", 1)),
+                    f"cannot be swept or drawn with controller.law = {law!r}: its gains are "
+                    "solved once per case at load time (use one [[case]] per value)",
+                )
+        params.update(derived_params(self.vals.options, params))
 
     def _default_command(self, key_name: str, lowest: float) -> float:
         """A passive command left unset holds the damper's lowest command (0 if that is -inf)."""
