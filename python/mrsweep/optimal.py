@@ -75,9 +75,7 @@ def lqr_gain(params: Mapping[str, float], options: Mapping[str, str]) -> np.ndar
     """K (1×4) of the clipped-optimal law's ideal force f_c = -K·x."""
     a, b, _ = plant_matrices(params, options)
     c, d = outputs(params)
-    w = np.diag(
-        [params.get(f"controller.{k}", 0.0) for k in ("w_z2", "w_a2", "w_stroke")]
-    )
+    w = np.diag([params.get(f"controller.{k}", 0.0) for k in ("w_z2", "w_a2", "w_stroke")])
     q = _state_weights(params, 0.0) + c.T @ w @ c
     n = c.T @ w @ d
     r = params.get("controller.w_force", 1e-9) + d.T @ w @ d
@@ -165,10 +163,12 @@ def derived_params(options: Mapping[str, str], params: Mapping[str, float]) -> d
             if params.get("plant.beta1", 0.0) <= 0.0:
                 raise ConfigError(
                     "plant.beta1",
-                    "must be > 0 for controller.law = \"lyapunov\" (its Lyapunov equation needs "
+                    'must be > 0 for controller.law = "lyapunov" (its Lyapunov equation needs '
                     "a damped plant)",
                 )
             put("controller.lyap_pb", lyapunov_pb(params, options))
+    except ConfigError:
+        raise
     except (np.linalg.LinAlgError, ValueError) as e:
         raise ConfigError(
             "controller.law", f"{law}: the design of its gains failed ({e}); check the weights"

@@ -374,7 +374,7 @@ class CaseBuilder:
         law = self.vals.options["controller.law"]
         if law not in ("clipped-optimal", "lyapunov"):
             return
-        from mrsweep.optimal import design_keys, derived_params  # scipy: only when used
+        from mrsweep.optimal import derived_params, design_keys  # scipy: only when used
 
         for k in design_keys(law):
             n = nums.get(k)
