@@ -1089,6 +1089,37 @@ mod tests {
             Law::Switching(Switching::Pdd { k }) => assert_eq!(k, 2e5),
             _ => panic!("not pdd"),
         }
+        // SH-ADD's α from its crossover (default: √2·√(c2/m2)).
+        let sh = base("sh-add").with("plant.c2", 2e5).with("plant.m2", 500.0);
+        match Controller::from_params(&sh, &d, 1e-4, 0).unwrap().law {
+            Law::Switching(Switching::ShAdd { alpha }) => {
+                assert!(
+                    (alpha - 1.0 / (2f64.sqrt() * 20.0)).abs() < 1e-15,
+                    "{alpha}"
+                )
+            }
+            _ => panic!("not sh-add"),
+        }
+        // The model-based laws: gains derived by the loader, variants of their own.
+        let e = Controller::from_params(&base("lyapunov"), &d, 1e-4, 0).unwrap_err();
+        assert_eq!(e.key(), "controller.lyap_pb.0");
+        let opt = base("clipped-optimal").with_opt("controller.variant", "lqg");
+        let opt = crate::lane_matrix_tests::with_derived(opt, "controller.gain_k", &[1.0; 4]);
+        let e = Controller::from_params(&opt, &d, 1e-4, 0).unwrap_err();
+        assert_eq!(e.key(), "controller.kf_phi.0");
+        let e = Controller::from_params(&opt.with_opt("controller.variant", "on-off"), &d, 1e-4, 0)
+            .unwrap_err();
+        assert_eq!(e.key(), "controller.variant");
+        let e = Controller::from_params(
+            &base("skyhook").with_opt("controller.variant", "lqr"),
+            &d,
+            1e-4,
+            0,
+        )
+        .unwrap_err();
+        assert_eq!(e.key(), "controller.variant");
+        assert!(crate::schema::is_known("controller.kf_gamma.11"));
+        assert!(!crate::schema::is_known("controller.kf_gamma.12"));
     }
 
     #[test]
@@ -1178,10 +1209,21 @@ mod tests {
             "max-energy",
             "add",
             "pdd",
+            "sh-add",
+            "clipped-optimal",
+            "lyapunov",
+            "modulated-friction",
         ];
         for law in laws {
             for variant in ["continuous", "on-off"] {
-                let mut sc = Scenario::from_params(&plant(law, variant), 11).unwrap();
+                let mut p = plant(law, variant);
+                if law == "clipped-optimal" {
+                    let v = if variant == "on-off" { "lqg" } else { "lqr" };
+                    p = crate::lane_matrix_tests::optimal(p, v);
+                } else if law == "lyapunov" {
+                    p = crate::lane_matrix_tests::lyapunov(p);
+                }
+                let mut sc = Scenario::from_params(&p, 11).unwrap();
                 let r = sc.run(1);
                 let tr = r.trace.unwrap();
                 for i in 0..tr.t.len() {

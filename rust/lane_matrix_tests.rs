@@ -104,11 +104,7 @@ fn law(p: Params, name: &str, native: bool) -> Params {
         }
         "clipped-optimal" => optimal(p, "lqr"),
         "clipped-optimal-lqg-rate-delay-noise" => rdn(optimal(p, "lqg")),
-        "lyapunov" => with_derived(
-            p.with_opt("controller.law", "lyapunov"),
-            "controller.lyap_pb",
-            &LYAP_PB,
-        ),
+        "lyapunov" => lyapunov(p),
         "modulated-friction-rate-delay-noise" => {
             rdn(p.with_opt("controller.law", "modulated-friction")).with("controller.g_n", 5e4)
         }
@@ -158,6 +154,14 @@ pub(crate) fn with_derived(mut p: Params, name: &str, values: &[f64]) -> Params 
         p.set(&format!("{name}.{i}"), *v);
     }
     p
+}
+
+pub(crate) fn lyapunov(p: Params) -> Params {
+    with_derived(
+        p.with_opt("controller.law", "lyapunov"),
+        "controller.lyap_pb",
+        &LYAP_PB,
+    )
 }
 
 pub(crate) fn optimal(p: Params, variant: &str) -> Params {

@@ -33,7 +33,7 @@ pub use params::Params;
 pub use scenario::{simulate, Scenario, SimResult};
 
 #[cfg(test)]
-mod lane_matrix_tests;
+pub(crate) mod lane_matrix_tests;
 #[cfg(test)]
 pub(crate) mod physics_tests;
 #[cfg(test)]
