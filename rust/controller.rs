@@ -73,6 +73,9 @@ pub struct Measurement<R: Real = f64> {
     pub a2: R,
     /// The damper's force (f·ṡ ≥ 0 when it dissipates), read with a2.
     pub f: R,
+    /// Bouc–Wen's internal states [y, z, u] (zero for other models), for
+    /// force tracking's inverse model.
+    pub bw: [R; 3],
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -822,7 +825,7 @@ impl<R: Real> LawConsts<R> {
         LawConsts {
             is_model: R::mask_from_fn(|l| model(l).is_some()),
             any_model: lanes.clone().any(|l| model(l).is_some()),
-            model: ModelConsts::gather(model),
+            model: ModelConsts::gather(model, |l| &controller(l).damper, period),
             is_switch: R::mask_from_fn(|l| switch(l).is_some()),
             any_switch: lanes.clone().any(|l| switch(l).is_some()),
             switch: SwitchConsts::gather(switch),

@@ -640,6 +640,63 @@ impl<R: Real> DamperConsts<R> {
     }
 }
 
+// ------------------------------------------- force tracking: the inverse models
+
+impl<R: Real> DamperConsts<R> {
+    /// The command whose force at this instant is `f_d` (force tracking,
+    /// rust/model_laws.rs), inside [cmd_min, cmd_max]: at stroke `s2`, rate
+    /// `r2` and, for Bouc–Wen, its states `bw` = [y, z, u].
+    /// - Bingham: the closed form i = ((f_d − (c0 + β2)·ṡ)/tanh(ṡ/v_eps) − fy0)/fy_gain
+    ///   (the lowest current where tanh = 0: no current moves the force).
+    /// - Bouc–Wen: α, c0 and c1 are linear in u, so F(u) = f_d is the
+    ///   quadratic c1(u)·(α(u)·z + c0(u)·ẋ + k0·(x − y)) = g·(c0(u) + c1(u)),
+    ///   g = f_d − k1·x − β2·ẋ; its root in [0, v_max] (else the end whose
+    ///   force is nearer) is the filtered voltage u* wanted, and the command
+    ///   v = (u* − u·e)/(1 − e), e = `decay` = exp(−η·h), takes u there in
+    ///   one sample period h (the filter u̇ = −η·(u − v) solved exactly).
+    /// - Viscous: f_d/ṡ (the clip of rust/model_laws.rs does it there).
+    #[inline(always)]
+    pub fn inverse(&self, f_d: R, s2: R, r2: R, bw: [R; 3], decay: R) -> R {
+        let (lo, hi) = (self.cmd_min, self.cmd_max);
+        match self.kind {
+            DamperKind::Viscous => f_d / r2,
+            DamperKind::Bingham => {
+                let t = (r2 / self.v_eps).tanh();
+                let i = ((f_d - self.c0_beta2 * r2) / t - self.fy0) / self.fy_gain;
+                R::select(i.is_finite(), i, lo).clamp_to(lo, hi)
+            }
+            DamperKind::BoucWen(_) => {
+                let c = self.bw.as_ref().expect("Bouc–Wen constants");
+                let [y, z, u] = bw;
+                let p0 = c.alpha_a * z + c.c0a * r2 + c.k0 * (s2 - y);
+                let q0 = c.alpha_b * z + c.c0b * r2;
+                let base = c.k1 * s2 + self.beta2 * r2;
+                let g = f_d - base;
+                let qa = c.c1b * q0;
+                let qb = c.c1a * q0 + c.c1b * p0 - g * (c.c0b + c.c1b);
+                let qc = c.c1a * p0 - g * (c.c0a + c.c1a);
+                let zero = R::splat(0.0);
+                let sq = (qb * qb - R::splat(4.0) * qa * qc)
+                    .max(zero)
+                    .powf(R::splat(0.5));
+                let q = R::splat(-0.5) * (qb + R::select(qb.ge(zero), sq, -sq));
+                let (r1, r2_) = (q / qa, qc / q);
+                let inside = |r: R| r.ge(zero) & r.le(hi);
+                let force = |v: R| {
+                    let c1 = c.c1b.mul_add(v, c.c1a);
+                    let c0 = c.c0b.mul_add(v, c.c0a);
+                    c1 * (q0.mul_add(v, p0)) / (c0 + c1) + base
+                };
+                let nearer_low = (force(zero) - f_d).abs().le((force(hi) - f_d).abs());
+                let end = R::select(nearer_low, zero, hi);
+                let target = R::select(inside(r2_), r2_, R::select(inside(r1), r1, end));
+                let v = (target - u * decay) / (R::splat(1.0) - decay);
+                R::select(v.is_finite(), v, target).clamp_to(lo, hi)
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -361,6 +361,11 @@ pub fn run<R: Real, const N: usize>(
             v2: x[V2],
             a2,
             f,
+            bw: if bouc_wen {
+                [x[BW_Y], x[BW_Z], x[BW_U]]
+            } else {
+                [zero; 3]
+            },
         };
         let seen = if delay == 0 {
             now

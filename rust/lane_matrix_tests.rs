@@ -105,6 +105,12 @@ fn law(p: Params, name: &str, native: bool) -> Params {
         "clipped-optimal" => optimal(p, "lqr"),
         "clipped-optimal-lqg-rate-delay-noise" => rdn(optimal(p, "lqg")),
         "lyapunov" => lyapunov(p),
+        "clipped-optimal-force-tracking" => {
+            optimal(p, "lqr").with_opt("controller.force_tracking", "true")
+        }
+        "modulated-friction-force-tracking-rate-delay-noise" => rdn(p
+            .with_opt("controller.law", "modulated-friction")
+            .with_opt("controller.force_tracking", "true")),
         "modulated-friction-rate-delay-noise" => {
             rdn(p.with_opt("controller.law", "modulated-friction")).with("controller.g_n", 5e4)
         }
@@ -249,13 +255,15 @@ const SWITCHING_LAWS: [&str; 6] = [
 
 /// The laws of rust/model_laws.rs and SH-ADD, added after the golden file
 /// too.
-const MODEL_LAWS: [&str; 6] = [
+const MODEL_LAWS: [&str; 8] = [
     "sh-add",
     "sh-add-rate-delay-noise",
     "clipped-optimal",
     "clipped-optimal-lqg-rate-delay-noise",
     "lyapunov",
     "modulated-friction-rate-delay-noise",
+    "clipped-optimal-force-tracking",
+    "modulated-friction-force-tracking-rate-delay-noise",
 ];
 
 /// Every case's name and base parameters.
@@ -448,11 +456,11 @@ fn switching_laws_batch_equals_simulate_on_every_case_and_isa() {
 #[test]
 fn model_laws_batch_equals_simulate_on_every_case_and_isa() {
     let cases = cases_of(&MODEL_LAWS);
-    assert_eq!(cases.len(), 6 * 4 * 16);
+    assert_eq!(cases.len(), 8 * 4 * 16);
     // Not a comparison of NaNs: the laws keep the mount bounded.
     let rows: Vec<Vec<u64>> = cases.iter().flat_map(|(_, p)| simulate_case(p)).collect();
     let ok = rows.iter().filter(|r| r[r.len() - 2] == 0).count();
-    // (31 of 1152 diverge: Bouc–Wen under the shock and the bump, past its
+    // (A few diverge: Bouc–Wen under the shock and the bump, past its
     // damper.v_ref stroke rate, as the older laws do there.)
     assert!(
         ok >= rows.len() * 95 / 100,

@@ -31,8 +31,16 @@
 //!   P[s] the stroke held at the last zero crossing of ṡ (the sample where
 //!   ṡ changed sign or was zero): on when g_n·|P[s]| > |f| (MR); viscous:
 //!   the coefficient of the force g_n·|P[s]|·sign(ṡ).
+//!
+//! Force tracking (`controller.force_tracking = true`, for the laws with a
+//! desired force: clipped-optimal and modulated friction) replaces the MR
+//! dampers' on/off rule by the command the damper's inverse model gives for
+//! f_d at the measured stroke, stroke rate and Bouc–Wen states
+//! ([`DamperConsts::inverse`]); on the viscous damper the clip above is
+//! already its inverse. The lag `damper.tau` is not inverted.
 
 use crate::controller::{Measurement, RangeConsts, V_EPS};
+use crate::damper::{Damper, DamperConsts, DamperModel};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::real::Real;
@@ -50,17 +58,36 @@ pub enum ModelLaw {
     ClippedOptimal {
         k: [f64; 4],
         estimator: Option<Estimator>,
+        force_tracking: bool,
     },
     Lyapunov {
         pb: [f64; 4],
     },
     ModulatedFriction {
         g_n: f64,
+        force_tracking: bool,
     },
 }
 
 impl ModelLaw {
     pub fn from_params(p: &Params, law: &str) -> Result<Self> {
+        let force_tracking = match p.opt("controller.force_tracking") {
+            None | Some("false") => false,
+            Some("true") if law == "lyapunov" => {
+                return Err(Error::config(
+                    "controller.force_tracking",
+                    "needs a law that produces a desired force (clipped-optimal, \
+                     modulated-friction); lyapunov switches on a sign",
+                ))
+            }
+            Some("true") => true,
+            Some(other) => {
+                return Err(Error::config(
+                    "controller.force_tracking",
+                    format!("must be true or false, got {other:?}"),
+                ))
+            }
+        };
         match law {
             "clipped-optimal" => {
                 let estimator = match p.opt("controller.variant") {
@@ -82,6 +109,7 @@ impl ModelLaw {
                 Ok(ModelLaw::ClippedOptimal {
                     k: derived(p, "controller.gain_k")?,
                     estimator,
+                    force_tracking,
                 })
             }
             "lyapunov" => Ok(ModelLaw::Lyapunov {
@@ -92,6 +120,7 @@ impl ModelLaw {
                     Some(g) => g,
                     None => p.get("plant.c2")?,
                 },
+                force_tracking,
             }),
         }
     }
@@ -141,8 +170,13 @@ pub struct ModelState<R: Real> {
 }
 
 /// These laws' constants, one per lane (zero for lanes of another law).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct ModelConsts<R: Real> {
+    /// Force tracking: the damper's inverse model, and Bouc–Wen's
+    /// filter decay exp(−η·h) over the sample period h.
+    tracking: R::Mask,
+    damper: DamperConsts<R>,
+    decay: R,
     optimal: R::Mask,
     lqg: R::Mask,
     lyapunov: R::Mask,
@@ -154,10 +188,28 @@ pub struct ModelConsts<R: Real> {
 }
 
 impl<R: Real> ModelConsts<R> {
-    pub fn gather<'a>(law: impl Fn(usize) -> Option<&'a ModelLaw>) -> Self {
+    pub fn gather<'a>(
+        law: impl Fn(usize) -> Option<&'a ModelLaw>,
+        damper: impl Fn(usize) -> &'a Damper,
+        period: f64,
+    ) -> Self {
         let optimal = |l: usize| match law(l) {
-            Some(ModelLaw::ClippedOptimal { k, estimator }) => Some((k, estimator.as_ref())),
+            Some(ModelLaw::ClippedOptimal { k, estimator, .. }) => Some((k, estimator.as_ref())),
             _ => None,
+        };
+        let tracking = |l: usize| {
+            matches!(
+                law(l),
+                Some(
+                    ModelLaw::ClippedOptimal {
+                        force_tracking: true,
+                        ..
+                    } | ModelLaw::ModulatedFriction {
+                        force_tracking: true,
+                        ..
+                    }
+                )
+            )
         };
         let est = |l: usize| optimal(l).and_then(|o| o.1);
         let pb = |l: usize| match law(l) {
@@ -165,6 +217,12 @@ impl<R: Real> ModelConsts<R> {
             _ => None,
         };
         ModelConsts {
+            tracking: R::mask_from_fn(tracking),
+            damper: DamperConsts::gather(&damper),
+            decay: R::from_fn(|l| match &damper(l).model {
+                DamperModel::BoucWen(bw) => (-bw.eta * period).exp(),
+                _ => 0.0,
+            }),
             optimal: R::mask_from_fn(|l| optimal(l).is_some()),
             lqg: R::mask_from_fn(|l| est(l).is_some()),
             lyapunov: R::mask_from_fn(|l| pb(l).is_some()),
@@ -173,7 +231,7 @@ impl<R: Real> ModelConsts<R> {
             gamma: std::array::from_fn(|i| R::from_fn(|l| est(l).map_or(0.0, |e| e.gamma[i]))),
             pb: std::array::from_fn(|i| R::from_fn(|l| pb(l).map_or(0.0, |p| p[i]))),
             g_n: R::from_fn(|l| match law(l) {
-                Some(ModelLaw::ModulatedFriction { g_n }) => *g_n,
+                Some(ModelLaw::ModulatedFriction { g_n, .. }) => *g_n,
                 _ => 0.0,
             }),
         }
@@ -239,10 +297,171 @@ impl<R: Real> ModelConsts<R> {
             self.pb[2].mul_add(x[2], self.pb[1].mul_add(x[1], self.pb[0] * x[0])),
         );
         let lyapunov = R::select((-xpb * lyap_force).gt(zero), r.hi, r.off);
+        // Force tracking: the desired force through the damper's inverse.
+        let (optimal, friction) = if r.viscous {
+            (optimal, friction)
+        } else {
+            let signed = R::select(ds.lt(zero), -f_fric, f_fric);
+            let inv = |f_d: R| self.damper.inverse(f_d, stroke, ds, m.bw, self.decay);
+            (
+                R::select(self.tracking, inv(f_opt), optimal),
+                R::select(self.tracking, inv(signed), friction),
+            )
+        };
         R::select(
             self.optimal,
             optimal,
             R::select(self.lyapunov, lyapunov, friction),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::damper::{BW_U, BW_Y, BW_Z};
+    use crate::rng::keyed;
+    use crate::scenario::Scenario;
+    use crate::state::STATE_LEN;
+    use rand::RngExt;
+
+    fn bingham() -> Damper {
+        let model = DamperModel::Bingham {
+            c0: 800.0,
+            fy0: 40.0,
+            fy_gain: 400.0,
+            v_eps: 0.02,
+        };
+        Damper::new(model, 0.0, 2.0, 0.0, 50.0)
+    }
+
+    fn bouc_wen() -> Damper {
+        Damper::from_params(&Params::new().with_opt("damper.model", "bouc-wen")).unwrap()
+    }
+
+    /// The damper's force at (s2, r2, [y, z, u]) with the command `eff`.
+    fn force(d: &DamperConsts<f64>, s2: f64, r2: f64, bw: [f64; 3], eff: f64) -> f64 {
+        let mut x = [0.0; STATE_LEN];
+        (x[BW_Y], x[BW_Z], x[BW_U]) = (bw[0], bw[1], bw[2]);
+        let mut dx = [0.0; STATE_LEN];
+        d.force_and_deriv::<STATE_LEN, false>(s2, r2, &x, eff, eff, &mut dx)
+    }
+
+    #[test]
+    fn each_damper_driven_by_its_own_inverse_reproduces_a_reachable_force() {
+        let mut rng = keyed(5, 13);
+        let mut worst: f64 = 0.0;
+        for d in [bingham(), bouc_wen()] {
+            let c = DamperConsts::<f64>::gather(|_| &d);
+            let bw_model = matches!(d.model, DamperModel::BoucWen(_));
+            for _ in 0..20_000 {
+                let s2 = rng.random_range(-0.02..0.02);
+                let r2 = rng.random_range(-0.5..0.5) * 10f64.powf(rng.random_range(-3.0..0.0));
+                let want_cmd = rng.random_range(0.0..d.cmd_max);
+                // Bouc–Wen's filtered voltage u is its force's command; y, z
+                // anywhere near the stroke and within z's bound.
+                let bw = [
+                    s2 + rng.random_range(-1e-3..1e-3),
+                    rng.random_range(-1.0..1.0) * 0.02,
+                    want_cmd,
+                ];
+                let f_d = force(&c, s2, r2, bw, want_cmd);
+                // decay 0: the command is the wanted u* itself.
+                let cmd = c.inverse(f_d, s2, r2, bw, 0.0);
+                let got = if bw_model {
+                    force(&c, s2, r2, [bw[0], bw[1], cmd], cmd)
+                } else {
+                    force(&c, s2, r2, bw, cmd)
+                };
+                let rel = (got - f_d).abs() / f_d.abs().max(1e-300);
+                worst = worst.max(rel);
+                // (The issue asks for 1e-6.)
+                assert!(rel < 5e-12, "{:?}: f_d {f_d}, got {got}", d.kind());
+            }
+        }
+        // Measured: 4.2e-13 (near tanh's zero and where Bouc–Wen's force
+        // hardly depends on u).
+        assert!(worst > 0.0);
+    }
+
+    #[test]
+    fn the_bouc_wen_command_takes_the_filter_to_its_target_in_one_sample() {
+        let d = bouc_wen();
+        let c = DamperConsts::<f64>::gather(|_| &d);
+        let DamperModel::BoucWen(bw) = &d.model else {
+            unreachable!()
+        };
+        let h = 1e-2;
+        let decay = (-bw.eta * h).exp();
+        let (s2, r2, y, z, u) = (0.004, 0.05, 0.0039, 0.01, 0.8);
+        let target = 1.1;
+        let f_d = force(&c, s2, r2, [y, z, target], target);
+        let v = c.inverse(f_d, s2, r2, [y, z, u], decay);
+        // u̇ = −η(u − v) held over h: u(h) = v + (u − v)·e^(−ηh).
+        let u_next = v + (u - v) * decay;
+        assert!((u_next - target).abs() < 1e-12, "{u_next}");
+        // Unreachable forces: the nearer end of the range.
+        assert_eq!(c.inverse(1e9, s2, r2, [y, z, u], 0.0), d.cmd_max);
+        assert_eq!(c.inverse(-1e9, s2, r2, [y, z, u], 0.0), 0.0);
+    }
+
+    #[test]
+    fn force_tracking_needs_a_desired_force() {
+        let p = Params::new()
+            .with_opt("controller.force_tracking", "true")
+            .with("controller.lyap_pb.0", 1.0);
+        let e = ModelLaw::from_params(&p, "lyapunov").unwrap_err();
+        assert_eq!(e.key(), "controller.force_tracking");
+        let p = p.with_opt("controller.force_tracking", "yes");
+        let e = ModelLaw::from_params(&p, "modulated-friction").unwrap_err();
+        assert_eq!(e.key(), "controller.force_tracking");
+    }
+
+    /// The mount with clipped-optimal on a Bingham damper: every sample's
+    /// damper force is the LQR force wherever a current in [0, i_max] gives it.
+    #[test]
+    fn force_tracking_on_bingham_realises_the_lqr_force_in_the_mount() {
+        let k = [-626.1, -14.95, -2484.6, -1633.9];
+        let mut p = Params::reference_plant()
+            .with_opt("plant.contact", "bilateral")
+            .with_opt("damper.model", "bingham")
+            .with("damper.c0", 800.0)
+            .with("damper.fy0", 40.0)
+            .with("damper.fy_gain", 400.0)
+            .with("damper.v_eps", 0.02)
+            .with_opt("controller.law", "clipped-optimal")
+            .with_opt("controller.variant", "lqr")
+            .with_opt("controller.force_tracking", "true")
+            .with("disturbance.freq_hz", 4.0)
+            .with("disturbance.amplitude", 5e-3);
+        for (i, v) in k.iter().enumerate() {
+            p.set(&format!("controller.gain_k.{i}"), *v);
+        }
+        let mut sc = Scenario::from_params(&p, 1).unwrap();
+        let tr = sc.run(1).trace.unwrap();
+        let (mut tracked, mut clipped) = (0, 0);
+        for i in 0..tr.t.len() {
+            let ds = tr.v2[i] - tr.v1[i];
+            let fc = -(k[0] * tr.z1[i] + k[1] * tr.v1[i] + k[2] * tr.z2[i] + k[3] * tr.v2[i]);
+            let t = (ds / 0.02).tanh();
+            let (f_lo, f_hi) = (800.0 * ds + 40.0 * t, 800.0 * ds + 840.0 * t);
+            let (a, b) = (f_lo.min(f_hi), f_lo.max(f_hi));
+            let f = tr.damper_force[i];
+            if fc > a * (1.0 + 1e-9) && fc < b * (1.0 - 1e-9) {
+                tracked += 1;
+                assert!(
+                    (f - fc).abs() <= 1e-9 * fc.abs(),
+                    "t = {}: {f} vs {fc}",
+                    tr.t[i]
+                );
+            } else {
+                clipped += 1;
+                assert!(
+                    (f - a).abs() < 1e-9 * a.abs().max(1.0)
+                        || (f - b).abs() < 1e-9 * b.abs().max(1.0)
+                );
+            }
+        }
+        assert!(tracked > 1000 && clipped > 1000, "{tracked} {clipped}");
     }
 }

@@ -449,6 +449,8 @@ const CONTROLLER: &[Key] = &[
         .only(&["sh-add"]),
     num("g_n", NON_NEGATIVE, unset("plant.c2"), "N/m", "modulated friction: force g_n*|s held at the last zero of s_dot|")
         .only(&["modulated-friction"]),
+    choice("force_tracking", &["false", "true"], unset("false"), "true: the desired force through the damper's inverse model (MR dampers)")
+        .only(&["clipped-optimal", "modulated-friction"]),
     num("q_z1", NON_NEGATIVE, unset("0 (clipped-optimal), 1 (lyapunov)"), "1/m^2", "state weight on z1 (LQR cost; Lyapunov Q)")
         .only(ON_STATE).driver(),
     num("q_v1", NON_NEGATIVE, unset("0 (clipped-optimal), 1 (lyapunov)"), "s^2/m^2", "state weight on v1").only(ON_STATE).driver(),

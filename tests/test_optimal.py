@@ -256,5 +256,8 @@ def test_config_rules_of_the_model_laws():
     with pytest.raises(ConfigError) as e:
         load(cfg)
     assert e.value.key == "plant.beta1"
+    bingham = {"model": "bingham", "c0": 800.0, "fy0": 40.0, "fy_gain": 400.0}
+    c = load(config({"law": "modulated-friction", "force_tracking": True}, damper=bingham))
+    assert c.cases[0].options["controller.force_tracking"] == "true"
     c = load(config({"law": "clipped-optimal"}))
     assert c.cases[0].options["controller.variant"] == "lqr"

@@ -245,9 +245,15 @@ def parse_int(spec: Int, raw: object, key: str) -> int:
     return v
 
 
+#: The choices of a key that takes a TOML boolean.
+BOOLEAN = {"false", "true"}
+
+
 def parse_str(spec: Str, raw: object, key: str) -> str:
     if looks_like_axis(raw):
         raise ConfigError(key, "cannot be swept (a string key)")
+    if isinstance(raw, bool) and spec.choices is not None and set(spec.choices) == BOOLEAN:
+        raw = "true" if raw else "false"  # a TOML boolean choice (controller.force_tracking)
     if not isinstance(raw, str):
         raise ConfigError(key, f"must be a string, got {show(raw)}")
     if spec.choices is not None and raw not in spec.choices:
