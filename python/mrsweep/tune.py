@@ -19,8 +19,10 @@ Which keys
     PID case, else its first case). Keys (``keys=`` / ``--keys`` to choose
     others, e.g. ``kp,ki,kd,bias``): kp, ki, kd for a PID; c_sky
     (skyhook), c_ground (groundhook), c_sky, c_ground, alpha (hybrid), command
-    (passive: the best constant); plus any other ``controller.*`` key the case
-    sweeps.
+    (passive: the best constant), k_pdd (pdd), f_cross (sh-add), g_n
+    (modulated-friction); plus any other ``controller.*`` key the case sweeps.
+    The model-based laws' weights (clipped-optimal, lyapunov) are solved into
+    gains once per case, so they are not tuned here.
 
 Stage 1, coarse — through the sweep engine (``mrsweep.runner.sweep``)
     A grid over the tuned keys: a key the case sweeps keeps its own axis
@@ -97,6 +99,9 @@ LAW_KEYS: dict[str, tuple[str, ...]] = {
     "groundhook": ("c_ground",),
     "hybrid": ("c_sky", "c_ground", "alpha"),
     "passive": ("command",),
+    "pdd": ("k_pdd",),
+    "sh-add": ("f_cross",),
+    "modulated-friction": ("g_n",),
 }
 
 
@@ -258,6 +263,10 @@ def _command_range(case: Any) -> tuple[float, float]:
     return float(props["command_min"]), float(props["command_max"])
 
 
+def _c2(case: Any) -> float:
+    return float(case.params.get("plant.c2", math.nan))
+
+
 def _default_scale(key: str, case: Any) -> float:
     short = key.split(".", 1)[1]
     u, w1 = _plant_scales(case)
@@ -273,6 +282,10 @@ def _default_scale(key: str, case: Any) -> float:
         "kd": u / e / w1,
         "c_sky": u,
         "c_ground": u,
+        # Stiffnesses and a frequency: element 2's spring and its mode.
+        "k_pdd": _c2(case),
+        "g_n": _c2(case),
+        "f_cross": math.sqrt(_c2(case) / case.params.get("plant.m2", math.nan)) / (2 * math.pi),
         "bias": u,
     }.get(short, 1.0)
 
@@ -304,7 +317,13 @@ def _coarse_values(key: str, case: Any, n: int) -> np.ndarray:
             abs(base) / 10**DECADES, abs(base) * 10**DECADES, max(n, 2)
         )
     s = _default_scale(key, case)
+    if short in POSITIVE_KEYS:
+        return np.geomspace(s / 10**DECADES, s * 10**DECADES, max(n, 2))
     return np.concatenate([[0.0], np.geomspace(s / 10**DECADES, s * 10**DECADES, max(n - 1, 1))])
+
+
+#: Keys that must be > 0 (no 0 in their coarse grid).
+POSITIVE_KEYS = ("f_cross",)
 
 
 #: Keys that may be negative or zero: searched in asinh coordinates.
