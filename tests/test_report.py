@@ -149,6 +149,30 @@ def test_summary_json_equals_the_parquet_table(run):
     assert by["pid-ideal-actuator"]["idealised"] and not by["pid-gains"]["idealised"]
 
 
+def test_the_cases_side_by_side_are_the_parquet_tables_ratios(run):
+    """Every metric of the side-by-side table: case / passive per replicate,
+    median and 5-95 %, recomputed from the table; the figure is drawn."""
+    out, rep = run
+    df = read_results(out)
+    s = json.loads((rep / "summary.json").read_text())
+    ok = df[df.status == "ok"]
+    for c in s["cases"]:
+        if c["points"] > 1:
+            continue
+        for label, other in (("reference", c["reference"]), ("best_passive", c["best_passive"])):
+            for m in ("z2_abs_integral", "a2_rms", "stroke2_peak", "f2_peak"):
+                a = ok[ok.case == other].set_index("replicate")[m]
+                b = ok[ok.case == c["name"]].set_index("replicate")[m]
+                j = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner")
+                med, lo, hi = q(j["b"] / j["a"])
+                got = c[f"relative_vs_{label}"][m]
+                assert got["median"] == pytest.approx(med, rel=1e-12), (c["name"], m)
+                assert (got["p05"], got["p95"]) == pytest.approx((lo, hi), rel=1e-12)
+    assert (rep / "laws-uniform-random.png").stat().st_size > 0
+    md = (rep / "summary.md").read_text()
+    assert "| case | z2_abs_integral vs `passive` | vs `passive-max` | a2_rms" in md
+
+
 def test_swept_case_is_reported_at_its_best_point(run):
     out, rep = run
     df = read_results(out)

@@ -300,6 +300,23 @@ def _ratio(ref: pd.DataFrame, frame: pd.DataFrame, metric: str) -> np.ndarray:
     return r[np.isfinite(r)]
 
 
+#: The laws side by side: comfort (z2, a2), the stroke, the force into the object.
+SIDE_BY_SIDE = ("z2_abs_integral", "a2_rms", "stroke2_peak", "f2_peak")
+
+
+def _relative(ref: pd.DataFrame | None, frame: pd.DataFrame) -> dict[str, Any] | None:
+    """Per metric of SIDE_BY_SIDE: case / ref per replicate (< 1: the case does
+    better), median and 5–95 % (a 90 % interval of the replicates)."""
+    if ref is None:
+        return None
+    out = {}
+    for m in SIDE_BY_SIDE:
+        a, b = _pairs(ref, frame, m)
+        r = b / a
+        out[m] = _quantiles(r[np.isfinite(r)])
+    return out
+
+
 def _point_stats(frame: pd.DataFrame, objective: str, info: CaseInfo) -> dict[str, Any]:
     ok = frame["status"] == "ok"
     out: dict[str, Any] = {
@@ -374,6 +391,8 @@ def summarise(
             entry["ratio_vs_best_passive"] = (
                 _quantiles(_ratio(best_frame, frame, objective)) if best_frame is not None else None
             )
+            entry["relative_vs_reference"] = _relative(ref_frame, frame)
+            entry["relative_vs_best_passive"] = _relative(best_frame, frame)
             ok = frame["status"] == "ok"
             entry["confidence"] = {
                 m: stats.confidence(
@@ -490,6 +509,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
                 f"{_band(c['ratio_vs_reference'])} | {_band(c['ratio_vs_best_passive'])} |"
             )
         lines.append("")
+        lines += _side_by_side_table(rows, ref, bp)
         lines += _confidence_table(rows, obj, summary.get("precision", PRECISION), ref)
         if obj != OBJECTIVE:
             lines += [f"`{obj}`: " + "; ".join(f"{c['name']} {_band(c[obj])}" for c in rows), ""]
@@ -515,6 +535,25 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             lines += [f"![{f}]({f})" for f in files]
             lines.append("")
     path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def _side_by_side_table(rows: list[dict[str, Any]], ref: str | None, bp: str | None) -> list[str]:
+    """The laws side by side: each metric of SIDE_BY_SIDE relative to the
+    reference and to the best passive case, per replicate."""
+    if not rows or rows[0].get("relative_vs_reference") is None:
+        return []
+    head = " | ".join(f"{m} vs `{ref}` | vs `{bp}`" for m in SIDE_BY_SIDE)
+    lines = [
+        "Side by side: case / passive per replicate, median [5 %, 95 %] (< 1: better).",
+        "",
+        f"| case | {head} |",
+        "|---|" + "---|---|" * len(SIDE_BY_SIDE),
+    ]
+    for c in rows:
+        rr, rb = c.get("relative_vs_reference") or {}, c.get("relative_vs_best_passive") or {}
+        cells = " | ".join(f"{_band(rr.get(m))} | {_band(rb.get(m))}" for m in SIDE_BY_SIDE)
+        lines.append(f"| `{c['name']}` | {cells} |")
+    return [*lines, ""]
 
 
 def _interval(q: dict[str, Any], scale: float = 1.0) -> str:
@@ -752,6 +791,49 @@ def _distributions(
             files.setdefault("Ratio passive / controlled (median, 5–95 % whiskers)", []).append(
                 name
             )
+    return files
+
+
+def _side_by_side(summary: dict[str, Any], out: Path) -> dict[str, list[str]]:
+    """Per group: the metrics of SIDE_BY_SIDE relative to the passive
+    reference, every case a row, one panel per metric (median, 5–95 %)."""
+    plt = _plt()
+    files: dict[str, list[str]] = {}
+    for g, meta in summary["groups"].items():
+        rows = [
+            c
+            for c in summary["cases"]
+            if c["group"] == g and c.get("relative_vs_reference") and c["name"] != meta["reference"]
+        ]
+        if not rows:
+            continue
+        fig, axes = plt.subplots(
+            1,
+            len(SIDE_BY_SIDE),
+            figsize=(3 * len(SIDE_BY_SIDE) + 2, 0.35 * len(rows) + 1.6),
+            sharey=True,
+            constrained_layout=True,
+        )
+        y = np.arange(len(rows))
+        for ax, m in zip(axes, SIDE_BY_SIDE):
+            q = [c["relative_vs_reference"][m] for c in rows]
+            med = np.array([v["median"] for v in q])
+            lo, hi = np.array([v["p05"] for v in q]), np.array([v["p95"] for v in q])
+            ax.errorbar(med, y, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2)
+            ax.axvline(1.0, color="0.4", lw=1)
+            ax.set_xscale("log")
+            ax.set_title(m, fontsize=9)
+            ax.grid(True, axis="x", alpha=0.3, which="both")
+        axes[0].set_yticks(y, [c["name"] for c in rows], fontsize=8)
+        axes[0].invert_yaxis()
+        fig.suptitle(
+            f"{g}: case / {meta['reference']} per replicate (median, 5–95 %; < 1: better)",
+            fontsize=10,
+        )
+        name = f"laws-{_slug(g)}.png"
+        fig.savefig(out / name, dpi=90)
+        plt.close(fig)
+        files.setdefault("The cases side by side, relative to passive", []).append(name)
     return files
 
 
@@ -997,6 +1079,7 @@ def make_report(
             warnings.simplefilter("ignore", MrsweepWarning)
             figs.update(_timeseries(cfg, df, summary, out))
             figs.update(_distributions(df, summary, objective, out))
+            figs.update(_side_by_side(summary, out))
             figs.update(_heatmaps(cfg, df, objective, out))
             if frf:
                 figs.update(_transmissibility(cfg, summary, out, frf_points, frf_range))
