@@ -187,3 +187,20 @@ def test_seed_and_replications_select_the_held_out_tuning_disturbances(tmp_path)
     assert "over 5 replicates (run.seed = 2024)" in text
     parsed = tomllib.loads(text)["controller"]
     assert parsed == pytest.approx(r.gains, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("law", "key", "base"),
+    [("pdd", "k_pdd", 2e5), ("sh-add", "f_cross", 4.5), ("modulated-friction", "g_n", 2e5)],
+)
+def test_the_one_key_laws_are_tuned_by_their_gain(law, key, base):
+    config = copy.deepcopy(SMALL)
+    config["run"]["replications"] = 6
+    config["controller"] = {"law": law, key: base}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = tune(config, budget=8, progress=False, jobs=2)
+    assert set(res.gains) == {key}
+    assert res.base_gains == {key: base}
+    assert res.objective <= res.base_objective
+    assert res.gains[key] > 0
