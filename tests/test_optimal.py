@@ -11,6 +11,7 @@ import control
 import mrsweep
 import numpy as np
 import pytest
+from mrsweep import _core
 from mrsweep.errors import ConfigError
 from mrsweep.optimal import kalman_filter, lqr_gain, lyapunov_pb, outputs, plant_matrices
 
@@ -246,9 +247,6 @@ def test_config_rules_of_the_model_laws():
         load(config({"law": "skyhook", "variant": "lqg"}))
     assert e.value.key == "controller.variant"
     with pytest.raises(ConfigError) as e:
-        load(config({"law": "clipped-optimal", "w_force": [1e-9, 1e-8]}))
-    assert e.value.key == "controller.w_force"
-    with pytest.raises(ConfigError) as e:
         load(config({"law": "clipped-optimal", "gain_k": 1.0}))
     assert e.value.key == "controller.gain_k"
     cfg = config({"law": "lyapunov"})
@@ -261,3 +259,31 @@ def test_config_rules_of_the_model_laws():
     assert c.cases[0].options["controller.force_tracking"] == "true"
     c = load(config({"law": "clipped-optimal"}))
     assert c.cases[0].options["controller.variant"] == "lqr"
+
+
+def test_a_swept_weight_gets_its_own_design_per_value(tmp_path):
+    """Sweeping w_force (and q_v2) equals one case per value, bit for bit."""
+    cfg = config({"law": "clipped-optimal", "variant": "lqg", "w_force": [1e-10, 1e-9]})
+    cfg["controller"]["q_v2"] = {"uniform": [0.0, 1.0]}
+    cfg["run"].update(replications=3, t_end=0.2, seed=4)
+    swept = mrsweep.read_results(mrsweep.sweep(cfg, output=tmp_path / "a", progress=False))
+    for i, row in swept.iterrows():
+        one = config(
+            {
+                "law": "clipped-optimal",
+                "variant": "lqg",
+                "w_force": float(row["controller.w_force"]),
+                "q_v2": float(row["controller.q_v2"]),
+            }
+        )
+        one["run"].update(t_end=0.2)
+        case = load(one).cases[0]
+        m, _ = _core.simulate(case.options, case.params, int(row["seed"]), 0)
+        for k in ("z2_abs_integral", "a2_rms", "f2_peak"):
+            assert m[k] == row[k], (i, k)
+    assert swept["z2_abs_integral"].nunique() == len(swept)
+    # mrsweep.simulate designs the scenario's own gains too.
+    r = mrsweep.simulate(load(cfg), 4, every=0)
+    assert (
+        r.metrics["z2_abs_integral"] == swept.loc[swept.scenario_id == 4, "z2_abs_integral"].item()
+    )

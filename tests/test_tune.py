@@ -191,9 +191,14 @@ def test_seed_and_replications_select_the_held_out_tuning_disturbances(tmp_path)
 
 @pytest.mark.parametrize(
     ("law", "key", "base"),
-    [("pdd", "k_pdd", 2e5), ("sh-add", "f_cross", 4.5), ("modulated-friction", "g_n", 2e5)],
+    [
+        ("pdd", "k_pdd", 2e5),
+        ("sh-add", "f_cross", 4.5),
+        ("modulated-friction", "g_n", 2e5),
+        ("clipped-optimal", "w_force", 1e-9),  # its gain re-solved per value
+    ],
 )
-def test_the_one_key_laws_are_tuned_by_their_gain(law, key, base):
+def test_the_new_laws_are_tuned_by_their_gain(law, key, base):
     config = copy.deepcopy(SMALL)
     config["run"]["replications"] = 6
     config["controller"] = {"law": law, key: base}

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from mrsweep.errors import ConfigError
+from mrsweep.optimal import with_gains
 
 #: The most scenarios one run may have (see the module docstring).
 MAX_RUN_SCENARIOS = 10**9
@@ -126,6 +127,7 @@ def case_rate(case: Any, cfg: Any) -> float:
         if key in columns:
             columns[key] = np.full(n, params[key])
     t0 = time.perf_counter()
+    params, columns = with_gains(case.options, params, columns)
     out = _core.run_batch(case.options, params, columns, ch.seed, case.arrays or None)
     wall = time.perf_counter() - t0
     return float(out["steps"]) / wall if wall > 0 and out["steps"] else NOMINAL_STEPS_PER_SECOND

@@ -1,6 +1,7 @@
-"""Designs of the model-based laws (README.md, "Control laws"), solved once per
-case at load time and handed to the core as derived parameters (the names of
-``_core.schema()["derived"]``, read by ``rust/model_laws.rs``).
+"""Designs of the model-based laws (README.md, "Control laws"), solved at load
+time for each case and, by :func:`with_gains`, for each distinct value of a
+swept key they depend on, and handed to the core as derived parameters (the
+names of ``_core.schema()["derived"]``, read by ``rust/model_laws.rs``).
 
 The design model is the linear bilateral mount x = [z1, v1, z2, v2] (from
 static equilibrium, the foundation at rest) with the damper's force f as
@@ -22,9 +23,9 @@ input (f·ṡ >= 0 when it dissipates; it pushes m2 with -f and m1 with +f, or
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 
 from mrsweep.errors import ConfigError
 
@@ -79,6 +80,8 @@ def lqr_gain(params: Mapping[str, float], options: Mapping[str, str]) -> np.ndar
     q = _state_weights(params, 0.0) + c.T @ w @ c
     n = c.T @ w @ d
     r = params.get("controller.w_force", 1e-9) + d.T @ w @ d
+    import scipy.linalg as sla  # imported where used: the package imports lazily
+
     p = sla.solve_continuous_are(a, b, q, r, s=n)
     return np.linalg.solve(r, b.T @ p + n.T)
 
@@ -96,6 +99,8 @@ def kalman_filter(
     v = np.diag([a2_rms**2 * period, s_rms**2 * period])
     g = np.array([[0.0], [1.0], [0.0], [0.0]])
     w = params.get("controller.kf_w", 10.0) * (g @ g.T)
+    import scipy.linalg as sla
+
     p = sla.solve_continuous_are(a.T, c.T, w, v)
     gain = p @ c.T @ np.linalg.inv(v)
     # x̂' = (A - L·C)·x̂ + [B - L·D, L]·[f, a2, s], inputs held over the period.
@@ -111,6 +116,8 @@ def kalman_filter(
 def lyapunov_pb(params: Mapping[str, float], options: Mapping[str, str]) -> np.ndarray:
     """P·B (4) with AᵀP + PA = -Q."""
     a, b, _ = plant_matrices(params, options)
+    import scipy.linalg as sla
+
     p = sla.solve_continuous_lyapunov(a.T, -_state_weights(params, 1.0))
     return (p @ b).ravel()
 
@@ -120,9 +127,9 @@ def sample_period(params: Mapping[str, float]) -> float:
     return 1.0 / rate if rate else params["run.dt"]
 
 
-#: Keys a model-based law's design depends on: sweeping one would need a
-#: design per scenario.
 def design_keys(law: str) -> tuple[str, ...]:
+    """Keys a model-based law's design depends on (a swept one: a design per
+    distinct value)."""
     plant = tuple(f"plant.{k}" for k in ("m1", "m2", "c1", "c2", "beta1"))
     ctl = tuple(f"controller.{k}" for k in _STATE_WEIGHTS)
     if law == "clipped-optimal":
@@ -176,3 +183,32 @@ def derived_params(options: Mapping[str, str], params: Mapping[str, float]) -> d
     if not all(np.isfinite(v) for v in out.values()):
         raise ConfigError("controller.law", f"{law}: the design gave non-finite gains")
     return out
+
+
+def with_gains(
+    options: Mapping[str, str],
+    params: Mapping[str, float],
+    columns: Mapping[str, Any] | None = None,
+) -> tuple[dict[str, float], dict[str, Any] | None]:
+    """What the core is handed for a chunk (``columns``: one array per swept
+    key) or one scenario (``columns`` None, its values in ``params``): the
+    derived parameters of the scenario's design, solved once per distinct
+    combination of the swept keys it depends on (as extra columns)."""
+    law = options.get("controller.law")
+    params = dict(params)
+    if law not in MODEL_LAWS:
+        return params, None if columns is None else dict(columns)
+    if columns is None:
+        params.update(derived_params(options, params))
+        return params, None
+    columns = dict(columns)
+    swept = [k for k in design_keys(law) if k in columns]
+    if not swept:
+        return params, columns
+    table = np.column_stack([np.asarray(columns[k], dtype=float) for k in swept])
+    rows, inverse = np.unique(table, axis=0, return_inverse=True)
+    designs = [derived_params(options, {**params, **dict(zip(swept, row))}) for row in rows]
+    for name in designs[0]:
+        values = np.array([d[name] for d in designs])
+        columns[name] = np.ascontiguousarray(values[inverse.ravel()])
+    return params, columns

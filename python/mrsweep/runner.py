@@ -92,6 +92,9 @@ class ChunkError(RuntimeError):
 
 def _batch(options: Any, params: Any, columns: Any, seeds: Any, arrays: Any) -> dict[str, Any]:
     """One call into Rust (a seam tests use to inject a failing chunk)."""
+    from mrsweep.optimal import with_gains  # numpy: imported where used
+
+    params, columns = with_gains(options, params, columns)
     return _core.run_batch(options, params, columns, seeds, arrays)
 
 

@@ -87,8 +87,11 @@ def simulate(
         raise ConfigError("scenario", f"must be in [0, {cfg.n_scenarios}), got {scenario}")
     sc = cfg.scenario(scenario)
     # In a helper thread: a long scenario stays interruptible (Ctrl-C).
+    from mrsweep.optimal import with_gains
+
+    params, _ = with_gains(sc.options, sc.params)
     metrics, trace = interruptible(
-        _core.simulate, sc.options, sc.params, int(sc.seed), every, sc.arrays or None
+        _core.simulate, sc.options, params, int(sc.seed), every, sc.arrays or None
     )
     import pandas as pd
 

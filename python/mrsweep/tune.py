@@ -21,8 +21,8 @@ Which keys
     (skyhook), c_ground (groundhook), c_sky, c_ground, alpha (hybrid), command
     (passive: the best constant), k_pdd (pdd), f_cross (sh-add), g_n
     (modulated-friction); plus any other ``controller.*`` key the case sweeps.
-    The model-based laws' weights (clipped-optimal, lyapunov) are solved into
-    gains once per case, so they are not tuned here.
+    w_force (clipped-optimal; its other weights and lyapunov's Q through
+    ``keys=``): the gains are re-solved for each value (mrsweep.optimal).
 
 Stage 1, coarse — through the sweep engine (``mrsweep.runner.sweep``)
     A grid over the tuned keys: a key the case sweeps keeps its own axis
@@ -87,6 +87,7 @@ import pandas as pd
 from mrsweep import _core
 from mrsweep.config import Config, load_config, schema
 from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.optimal import with_gains
 from mrsweep.output import DEFAULT_OBJECTIVE, METRIC_UNITS
 
 DEFAULT_BUDGET = 200
@@ -102,6 +103,7 @@ LAW_KEYS: dict[str, tuple[str, ...]] = {
     "pdd": ("k_pdd",),
     "sh-add": ("f_cross",),
     "modulated-friction": ("g_n",),
+    "clipped-optimal": ("w_force",),
 }
 
 
@@ -379,9 +381,10 @@ class _Evaluator:
         m = sl.stop - sl.start
         for k, v in gains.items():
             cols[k] = np.full(m, float(v))
+        params, cols = with_gains(self.case.options, self.case.params, cols)
         out = _core.run_batch(
             self.case.options,
-            self.case.params,
+            params,
             cols,
             np.ascontiguousarray(self.seeds[sl]),
             self.case.arrays or None,

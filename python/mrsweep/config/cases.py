@@ -148,7 +148,7 @@ class CaseBuilder:
         order = self.run.vals.order + self._declaration_order()
         nums = {**self.run.vals.nums, **v.nums}
         axes = [nums[k].axis for k in order if k in nums and nums[k].axis is not None]
-        self._derive_gains(params, nums)
+        self._derive_gains(params)
         case = Case(
             name=self.src.name,
             index=self.src.index,
@@ -369,21 +369,13 @@ class CaseBuilder:
                 f"the controller period 1/rate_hz = {1.0 / rate[1]:.6g} s must be >= run.dt = {dt[1]:.6g} s",
             )
 
-    def _derive_gains(self, params: dict[str, float], nums: Mapping[str, Any]) -> None:
-        """The model-based laws' gains, solved once per case (mrsweep.optimal)."""
-        law = self.vals.options["controller.law"]
-        if law not in ("clipped-optimal", "lyapunov"):
+    def _derive_gains(self, params: dict[str, float]) -> None:
+        """The model-based laws' gains at the case's base point (mrsweep.optimal;
+        a chunk that sweeps a key they depend on gets its own: optimal.with_gains)."""
+        if self.vals.options["controller.law"] not in ("clipped-optimal", "lyapunov"):
             return
-        from mrsweep.optimal import derived_params, design_keys  # scipy: only when used
+        from mrsweep.optimal import derived_params  # scipy: only when used
 
-        for k in design_keys(law):
-            n = nums.get(k)
-            if n is not None and n.axis is not None:
-                raise ConfigError(
-                    self.name_of(*k.split(".", 1)),
-                    f"cannot be swept or drawn with controller.law = {law!r}: its gains are "
-                    "solved once per case at load time (use one [[case]] per value)",
-                )
         params.update(derived_params(self.vals.options, params))
 
     def _default_command(self, key_name: str, lowest: float) -> float:

@@ -318,10 +318,12 @@ def _core_check(cfg: Config, extents: list[dict[str, tuple[float, float]]]) -> N
     plant and of the damped mount, a Bouc–Wen dt needing too many sub-steps,
     the derivative filter's n·h < 2, ...) becomes a config error before
     anything is written."""
+    from mrsweep.optimal import with_gains  # numpy: imported where used
+
     for case, ext in zip(cfg.cases, extents):
         for params in _corners(case, ext):
             try:
-                _core.check(case.options, params, case.arrays or None)
+                _core.check(case.options, with_gains(case.options, params)[0], case.arrays or None)
             except ConfigError as exc:
                 if len(cfg.cases) > 1:
                     where = f" (in case {case.name!r})"
