@@ -50,8 +50,69 @@ fn law(p: Params, name: &str, native: bool) -> Params {
             .with_opt("controller.variant", "on-off")
             .with("controller.rate_hz", 1000.0),
         "hybrid continuous" => semi(p, "hybrid").with("controller.alpha", 0.5),
+        "sh-add" => p
+            .with_opt("controller.law", "sh-add")
+            .with("controller.f_cross", 4.5),
+        "clipped-optimal lqr" => optimal(p, "lqr"),
+        "clipped-optimal lqg 1 kHz" => optimal(p, "lqg").with("controller.rate_hz", 1000.0),
+        "modulated-friction, force tracking" => p
+            .with_opt("controller.law", "modulated-friction")
+            .with_opt("controller.force_tracking", "true")
+            .with("controller.g_n", 2e5),
         _ => unreachable!("{name}"),
     }
+}
+
+/// The reference plant's LQR gain and Kalman filter (python/mrsweep/optimal.py
+/// at w_z2 = 1, w_force = 1e-9, h = 1e-4 s; rust/lane_matrix_tests.rs).
+fn optimal(p: Params, variant: &str) -> Params {
+    let k = [-626.14230653, -14.95070194, -2484.56731312, -1633.90084362];
+    let phi = [
+        3.96751627e-01,
+        6.74411795e-05,
+        6.03093303e-01,
+        3.23982294e-05,
+        -2.17071468e+03,
+        8.69149625e-01,
+        2.16690482e+03,
+        1.26845531e-01,
+        5.31707552e-02,
+        3.10457140e-06,
+        9.46824789e-01,
+        9.68908564e-05,
+        2.57948869e-02,
+        1.50614648e-06,
+        -2.57970486e-02,
+        9.99998492e-01,
+    ];
+    let gamma = [
+        4.15991329e-07,
+        2.07958015e-04,
+        -5.19895037e-01,
+        1.49605145e-03,
+        7.47077810e-01,
+        -1.86769453e+03,
+        -3.66790671e-08,
+        -1.83357590e-05,
+        4.58393976e-02,
+        -1.90203836e-07,
+        4.89748743e-06,
+        -1.22437186e-02,
+    ];
+    let mut p = p
+        .with_opt("controller.law", "clipped-optimal")
+        .with_opt("controller.variant", variant);
+    let sets: [(&str, &[f64]); 3] = [
+        ("controller.gain_k", &k),
+        ("controller.kf_phi", &phi),
+        ("controller.kf_gamma", &gamma),
+    ];
+    for (name, values) in sets {
+        for (i, v) in values.iter().enumerate() {
+            p.set(&format!("{name}.{i}"), *v);
+        }
+    }
+    p
 }
 
 fn damper(p: Params, name: &str) -> Params {
@@ -105,6 +166,10 @@ fn rows() -> Vec<Row> {
             "pid on a2",
             "skyhook on-off 1 kHz",
             "hybrid continuous",
+            "sh-add",
+            "clipped-optimal lqr",
+            "clipped-optimal lqg 1 kHz",
+            "modulated-friction, force tracking",
         ] {
             for dist in [
                 "harmonic 15 Hz",
@@ -117,6 +182,12 @@ fn rows() -> Vec<Row> {
                     "controller.kp"
                 } else if l == "passive" {
                     "controller.command"
+                } else if l.starts_with("clipped") {
+                    "controller.gain_k.3"
+                } else if l.starts_with("modulated") {
+                    "controller.g_n"
+                } else if l == "sh-add" {
+                    "controller.f_cross"
                 } else {
                     "controller.c_sky"
                 };

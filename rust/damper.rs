@@ -687,15 +687,17 @@ impl<R: Real> DamperConsts<R> {
                     .powf(R::splat(0.5));
                 let q = R::splat(-0.5) * (qb + R::select(qb.ge(zero), sq, -sq));
                 let (r1, r2_) = (q / qa, qc / q);
-                let inside = |r: R| r.ge(zero) & r.le(hi);
-                let force = |v: R| {
-                    let c1 = c.c1b.mul_add(v, c.c1a);
-                    let c0 = c.c0b.mul_add(v, c.c0a);
-                    c1 * (q0.mul_add(v, p0)) / (c0 + c1) + base
-                };
-                let nearer_low = (force(zero) - f_d).abs().le((force(hi) - f_d).abs());
+                // Written out, no closures: a closure is compiled outside the
+                // lanes' target features (its intrinsics would not inline).
+                let (c1_lo, c0_lo) = (c.c1a, c.c0a);
+                let f_lo = c1_lo * p0 / (c0_lo + c1_lo) + base;
+                let (c1_hi, c0_hi) = (c.c1b.mul_add(hi, c.c1a), c.c0b.mul_add(hi, c.c0a));
+                let f_hi = c1_hi * (q0.mul_add(hi, p0)) / (c0_hi + c1_hi) + base;
+                let nearer_low = (f_lo - f_d).abs().le((f_hi - f_d).abs());
                 let end = R::select(nearer_low, zero, hi);
-                let target = R::select(inside(r2_), r2_, R::select(inside(r1), r1, end));
+                let in1 = r1.ge(zero) & r1.le(hi);
+                let in2 = r2_.ge(zero) & r2_.le(hi);
+                let target = R::select(in2, r2_, R::select(in1, r1, end));
                 let v = (target - u * decay) / (R::splat(1.0) - decay);
                 R::select(v.is_finite(), v, target).clamp_to(lo, hi)
             }

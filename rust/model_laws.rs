@@ -255,23 +255,27 @@ impl<R: Real> ModelConsts<R> {
         let stroke = m.z2 - m.z1;
         let x = [m.z1, v1, m.z2, v2];
         // Clipped-optimal: f_d = −K·x, or −K·x̂ with the estimate then advanced.
+        // Plain loops, not array::from_fn: a closure is compiled outside the
+        // lanes' target features, and its intrinsics would not inline.
         let xh = st.xhat;
-        let state: [R; 4] = std::array::from_fn(|i| R::select(self.lqg, xh[i], x[i]));
+        let mut state = x;
+        for i in 0..4 {
+            state[i] = R::select(self.lqg, xh[i], x[i]);
+        }
         let kx = self.k[3].mul_add(
             state[3],
             self.k[2].mul_add(state[2], self.k[1].mul_add(state[1], self.k[0] * state[0])),
         );
         let f_opt = -kx;
         let u = [m.f, m.a2 + noise, stroke + noise2];
-        st.xhat = std::array::from_fn(|i| {
-            let g = &self.gamma[3 * i..3 * i + 3];
-            let p = &self.phi[4 * i..4 * i + 4];
+        for i in 0..4 {
+            let (g, p) = (&self.gamma[3 * i..3 * i + 3], &self.phi[4 * i..4 * i + 4]);
             let acc = g[2].mul_add(u[2], g[1].mul_add(u[1], g[0] * u[0]));
-            p[3].mul_add(
+            st.xhat[i] = p[3].mul_add(
                 xh[3],
                 p[2].mul_add(xh[2], p[1].mul_add(xh[1], p[0].mul_add(xh[0], acc))),
-            )
-        });
+            );
+        }
         // Modulated friction: hold s where ṡ crossed (or touched) zero.
         let crossed = (ds * st.last_rate).le(zero);
         st.held_stroke = R::select(crossed, stroke, st.held_stroke);
@@ -302,10 +306,12 @@ impl<R: Real> ModelConsts<R> {
             (optimal, friction)
         } else {
             let signed = R::select(ds.lt(zero), -f_fric, f_fric);
-            let inv = |f_d: R| self.damper.inverse(f_d, stroke, ds, m.bw, self.decay);
+            let d = &self.damper;
+            let inv_opt = d.inverse(f_opt, stroke, ds, m.bw, self.decay);
+            let inv_fric = d.inverse(signed, stroke, ds, m.bw, self.decay);
             (
-                R::select(self.tracking, inv(f_opt), optimal),
-                R::select(self.tracking, inv(signed), friction),
+                R::select(self.tracking, inv_opt, optimal),
+                R::select(self.tracking, inv_fric, friction),
             )
         };
         R::select(
