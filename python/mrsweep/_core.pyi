@@ -42,8 +42,9 @@ def schema() -> dict[str, Any]:
     """The config schema of `rust/schema.rs`: `sections` (each with `name`,
     `selector`, `in_case`, `doc` and `keys`: `name`, `type`, `choices`,
     `rule`, `required`, `default`, `default_note`, `unit`, `only`, `core`,
-    `role`, `doc`), the Bouc–Wen `presets`, `recorded_columns` and
-    `measure_units`."""
+    `role`, `doc`), the Bouc–Wen `presets`, `recorded_columns`,
+    `measure_units` and `derived` (the parameters the loader derives, name:
+    count, passed as `<name>.<i>`; python/mrsweep/optimal.py)."""
 
 def plant_properties(options: dict[str, str], params: dict[str, float]) -> dict[str, Any]:
     """The plant of these keys: `natural_frequencies` (rad/s, ascending, of
