@@ -287,3 +287,13 @@ def test_a_swept_weight_gets_its_own_design_per_value(tmp_path):
     assert (
         r.metrics["z2_abs_integral"] == swept.loc[swept.scenario_id == 4, "z2_abs_integral"].item()
     )
+
+
+def test_the_derived_names_are_the_cores():
+    from mrsweep.optimal import derived_params
+
+    known = {f"{n}.{i}" for n, c in _core.schema()["derived"].items() for i in range(c)}
+    p = {**FLAT, "run.dt": 1e-4}
+    lqg = derived_params({"controller.law": "clipped-optimal", "controller.variant": "lqg"}, p)
+    lyap = derived_params({"controller.law": "lyapunov"}, p)
+    assert set(lqg) | set(lyap) == known
