@@ -8,6 +8,7 @@ pub mod controller;
 pub mod damper;
 pub mod disturbance;
 pub mod error;
+pub mod force;
 pub mod integrator;
 pub mod kernel;
 pub mod lanes;
@@ -25,6 +26,7 @@ pub mod spring;
 pub mod stability;
 pub mod state;
 pub mod substeps;
+pub mod weighting;
 
 #[cfg(feature = "python")]
 mod python;
@@ -33,6 +35,8 @@ pub use error::{Error, Result};
 pub use params::Params;
 pub use scenario::{simulate, Scenario, SimResult};
 
+#[cfg(test)]
+mod force_tests;
 #[cfg(test)]
 pub(crate) mod lane_matrix_tests;
 #[cfg(test)]

@@ -325,7 +325,7 @@ impl<R: Real> ModelConsts<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::damper::{BW_U, BW_Y, BW_Z};
+    use crate::damper::{BW_PHI, BW_U, BW_Y, BW_Z};
     use crate::rng::keyed;
     use crate::scenario::Scenario;
     use crate::state::STATE_LEN;
@@ -349,8 +349,10 @@ mod tests {
     fn force(d: &DamperConsts<f64>, s2: f64, r2: f64, bw: [f64; 3], eff: f64) -> f64 {
         let mut x = [0.0; STATE_LEN];
         (x[BW_Y], x[BW_Z], x[BW_U]) = (bw[0], bw[1], bw[2]);
+        // At a step's start z is current: φ₀ = s2 − y (rust/damper.rs).
+        x[BW_PHI] = s2 - bw[0];
         let mut dx = [0.0; STATE_LEN];
-        d.force_and_deriv::<STATE_LEN, false>(s2, r2, &x, eff, eff, &mut dx)
+        d.force_and_deriv::<STATE_LEN>(s2, r2, &x, eff, eff, &mut dx)
     }
 
     #[test]

@@ -23,11 +23,13 @@
 //! equilibrium) and k_min otherwise; `"frequency-tuned"` commands the
 //! stiffest C2 that keeps the mount's lower natural frequency at or below
 //! f_exc/√2 (the start of the isolation region), f_exc from
-//! `controller.excitation_hz` or the disturbance's (instantaneous) frequency.
+//! `controller.excitation_hz`, the `[force]`'s (instantaneous) frequency, or the
+//! disturbance's.
 
 use crate::controller::Measurement;
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
+use crate::force::Force;
 use crate::model::Plant;
 use crate::params::Params;
 use crate::real::Real;
@@ -50,6 +52,9 @@ pub enum Excitation {
     Constant(f64),
     /// The disturbance's frequency (harmonic) or instantaneous frequency (chirp).
     Disturbance,
+    /// The `[force]`'s frequency: a harmonic force's, or an unbalance's
+    /// speed at the moment (the machine's own tachometer).
+    Force,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -86,6 +91,7 @@ impl MrSpring {
         p: &Params,
         plant: &Plant,
         disturbance: &Disturbance,
+        force: &Force,
     ) -> Result<Option<Self>> {
         let (m1, m2, c1, gravity) = (plant.m1, plant.m2, plant.c1, plant.gravity);
         let model = p.pick("damper.model")?;
@@ -140,6 +146,7 @@ impl MrSpring {
         }
         let excitation = match p.get_opt("controller.excitation_hz")? {
             Some(f) => Excitation::Constant(f),
+            None if force.frequency_at(0.0).is_some() => Excitation::Force,
             None => Excitation::Disturbance,
         };
         if law == StiffnessLaw::FrequencyTuned
@@ -148,8 +155,9 @@ impl MrSpring {
         {
             return Err(Error::config(
                 "controller.excitation_hz",
-                "required by stiffness_law = \"frequency-tuned\" unless the disturbance is \
-                 harmonic or a chirp (the kinds with a frequency to read)",
+                "required by stiffness_law = \"frequency-tuned\" unless the force is \
+                 harmonic or an unbalance, or the disturbance harmonic or a chirp (the kinds \
+                 with a frequency to read)",
             ));
         }
         if law != StiffnessLaw::FrequencyTuned && p.has("controller.excitation_hz") {
@@ -176,17 +184,18 @@ impl MrSpring {
         // at rest there.
         let u0 = SpringConsts::<f64>::gather(|_| &spring).sample(
             &Measurement::default(),
-            spring.excitation_hz(disturbance, 0.0),
+            spring.excitation_hz(disturbance, force, 0.0),
         );
         spring.delta_free = m2 * gravity / (k_max - k_min).mul_add(u0, k_min);
         Ok(Some(spring))
     }
 
     /// The excitation frequency (Hz) the frequency-tuned law reads at t.
-    pub fn excitation_hz(&self, disturbance: &Disturbance, t: f64) -> f64 {
+    pub fn excitation_hz(&self, disturbance: &Disturbance, force: &Force, t: f64) -> f64 {
         match &self.excitation {
             Excitation::Constant(f) => *f,
             Excitation::Disturbance => disturbance.frequency_at(t).unwrap_or(f64::NAN),
+            Excitation::Force => force.frequency_at(t).unwrap_or(f64::NAN),
         }
     }
 
@@ -369,6 +378,7 @@ mod tests {
                 v0,
                 cmd: self.beta2,
                 kcmd,
+                force: 0.0,
             };
             self.mount.eval(&x, &u, &mut dx);
             dy[..STATE_LEN].copy_from_slice(dx.as_slice());
