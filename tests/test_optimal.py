@@ -216,8 +216,9 @@ def test_sh_add_is_skyhook_below_its_crossover_and_add_above(f_cross, same_as):
     a = mrsweep.simulate(load(config({"law": "sh-add", "f_cross": f_cross}, dist=dist)), 0)
     b = mrsweep.simulate(load(config(same_as, dist=dist)), 0)
     np.testing.assert_array_equal(a.trace["cmd"].to_numpy(), b.trace["cmd"].to_numpy())
-    same = {k: v for k, v in a.metrics.items() if k != "diverged_at"}
-    assert same == {k: v for k, v in b.metrics.items() if k != "diverged_at"}
+    assert a.metrics.keys() == b.metrics.keys()
+    for k, v in a.metrics.items():  # NaN where a metric is undefined, in both
+        np.testing.assert_array_equal(v, b.metrics[k], err_msg=k)
 
 
 def test_sh_add_switches_by_its_crossover_on_the_recorded_trace():
