@@ -14,6 +14,7 @@ pub mod kernel;
 pub mod lanes;
 pub mod metrics;
 pub mod model;
+pub mod model_laws;
 pub mod params;
 pub mod real;
 pub mod rng;
@@ -37,7 +38,7 @@ pub use scenario::{simulate, Scenario, SimResult};
 #[cfg(test)]
 mod force_tests;
 #[cfg(test)]
-mod lane_matrix_tests;
+pub(crate) mod lane_matrix_tests;
 #[cfg(test)]
 pub(crate) mod physics_tests;
 #[cfg(test)]

@@ -19,8 +19,10 @@ Which keys
     PID case, else its first case). Keys (``keys=`` / ``--keys`` to choose
     others, e.g. ``kp,ki,kd,bias``): kp, ki, kd for a PID; c_sky
     (skyhook), c_ground (groundhook), c_sky, c_ground, alpha (hybrid), command
-    (passive: the best constant); plus any other ``controller.*`` key the case
-    sweeps.
+    (passive: the best constant), k_pdd (pdd), f_cross (sh-add), g_n
+    (modulated-friction); plus any other ``controller.*`` key the case sweeps.
+    w_force (clipped-optimal; its other weights and lyapunov's Q through
+    ``keys=``): the gains are re-solved for each value (mrsweep.optimal).
 
 Stage 1, coarse — through the sweep engine (``mrsweep.runner.sweep``)
     A grid over the tuned keys: a key the case sweeps keeps its own axis
@@ -85,6 +87,7 @@ import pandas as pd
 from mrsweep import _core
 from mrsweep.config import Config, load_config, schema
 from mrsweep.errors import ConfigError, MrsweepWarning
+from mrsweep.optimal import with_gains
 from mrsweep.output import DEFAULT_OBJECTIVE, METRIC_UNITS
 
 DEFAULT_BUDGET = 200
@@ -97,6 +100,10 @@ LAW_KEYS: dict[str, tuple[str, ...]] = {
     "groundhook": ("c_ground",),
     "hybrid": ("c_sky", "c_ground", "alpha"),
     "passive": ("command",),
+    "pdd": ("k_pdd",),
+    "sh-add": ("f_cross",),
+    "modulated-friction": ("g_n",),
+    "clipped-optimal": ("w_force",),
 }
 
 
@@ -258,6 +265,10 @@ def _command_range(case: Any) -> tuple[float, float]:
     return float(props["command_min"]), float(props["command_max"])
 
 
+def _c2(case: Any) -> float:
+    return float(case.params.get("plant.c2", math.nan))
+
+
 def _default_scale(key: str, case: Any) -> float:
     short = key.split(".", 1)[1]
     u, w1 = _plant_scales(case)
@@ -273,6 +284,10 @@ def _default_scale(key: str, case: Any) -> float:
         "kd": u / e / w1,
         "c_sky": u,
         "c_ground": u,
+        # Stiffnesses and a frequency: element 2's spring and its mode.
+        "k_pdd": _c2(case),
+        "g_n": _c2(case),
+        "f_cross": math.sqrt(_c2(case) / case.params.get("plant.m2", math.nan)) / (2 * math.pi),
         "bias": u,
     }.get(short, 1.0)
 
@@ -304,7 +319,13 @@ def _coarse_values(key: str, case: Any, n: int) -> np.ndarray:
             abs(base) / 10**DECADES, abs(base) * 10**DECADES, max(n, 2)
         )
     s = _default_scale(key, case)
+    if short in POSITIVE_KEYS:
+        return np.geomspace(s / 10**DECADES, s * 10**DECADES, max(n, 2))
     return np.concatenate([[0.0], np.geomspace(s / 10**DECADES, s * 10**DECADES, max(n - 1, 1))])
+
+
+#: Keys that must be > 0 (no 0 in their coarse grid).
+POSITIVE_KEYS = ("f_cross",)
 
 
 #: Keys that may be negative or zero: searched in asinh coordinates.
@@ -360,9 +381,10 @@ class _Evaluator:
         m = sl.stop - sl.start
         for k, v in gains.items():
             cols[k] = np.full(m, float(v))
+        params, cols = with_gains(self.case.options, self.case.params, cols)
         out = _core.run_batch(
             self.case.options,
-            self.case.params,
+            params,
             cols,
             np.ascontiguousarray(self.seeds[sl]),
             self.case.arrays or None,
