@@ -527,13 +527,30 @@ pub struct PidConsts<R: Real> {
     m_rel: R::Mask,
     m_v2: R::Mask,
     m_a2: R::Mask,
+    /// The anti-windup and measure when every PID lane of the block has the
+    /// same (the common case: one branch instead of computing every rule and
+    /// selecting; the selects pick the same values, so the same bits).
+    aw: Option<AntiWindup>,
+    meas: Option<Measure>,
 }
 
 impl<R: Real> PidConsts<R> {
     pub fn gather<'a>(pid: impl Fn(usize) -> Option<&'a Pid>, h: f64) -> Self {
         let get = |l: usize, f: &dyn Fn(&Pid) -> f64| pid(l).map_or(0.0, f);
         let is = |l: usize, f: &dyn Fn(&Pid) -> bool| pid(l).is_some_and(f);
+        // Lanes of other laws compute a PID nobody reads: only PID lanes count.
+        let pids: Vec<&Pid> = (0..R::WIDTH).filter_map(&pid).collect();
+        let aw = pids
+            .first()
+            .map(|p| p.anti_windup)
+            .filter(|a| pids.iter().all(|q| q.anti_windup == *a));
+        let meas = pids
+            .first()
+            .map(|p| p.measure)
+            .filter(|m| pids.iter().all(|q| q.measure == *m));
         PidConsts {
+            aw,
+            meas,
             kp: R::from_fn(|l| get(l, &|p| p.kp)),
             ki: R::from_fn(|l| get(l, &|p| p.ki)),
             kdn: R::from_fn(|l| get(l, &|p| p.kd * p.n)),
@@ -551,8 +568,25 @@ impl<R: Real> PidConsts<R> {
     /// The measured quantity.
     #[inline(always)]
     pub fn measure(&self, m: &Measurement<R>) -> R {
+        match self.meas {
+            Some(Measure::Z2) => return m.z2,
+            Some(Measure::Z2MinusZ0) => return m.z2 - m.z0,
+            Some(Measure::V2) => return m.v2,
+            Some(Measure::A2) => return m.a2,
+            None => {}
+        }
         let zero = R::select(self.m_a2, m.a2, m.z2);
         R::select(self.m_rel, m.z2 - m.z0, R::select(self.m_v2, m.v2, zero))
+    }
+
+    /// Clamping anti-windup: the integrator holds while the output is
+    /// saturated and the error pushes it further out.
+    #[inline(always)]
+    fn clamped(&self, e: R, raw: R, lo: R, hi: R, before: R, integral: R) -> R {
+        let zero = R::splat(0.0);
+        let ke = self.ki * e;
+        let winding = (raw.gt(hi) & ke.gt(zero)) | (raw.lt(lo) & ke.lt(zero));
+        R::select(winding, before, integral)
     }
 
     /// One sample: error e, sample period h; returns the command clamped to
@@ -565,16 +599,22 @@ impl<R: Real> PidConsts<R> {
         st.filter = self.hn.mul_add(dd, st.filter);
         let raw = self.bias + self.kp.mul_add(e, self.ki.mul_add(integral, derivative));
         let cmd = raw.clamp_to(lo, hi);
-        let zero = R::splat(0.0);
-        let ke = self.ki * e;
-        let winding = (raw.gt(hi) & ke.gt(zero)) | (raw.lt(lo) & ke.lt(zero));
-        let clamped = R::select(winding, st.integral, integral);
-        let back = self.hkb.mul_add(cmd - raw, integral);
-        st.integral = R::select(
-            self.aw_clamp,
-            clamped,
-            R::select(self.aw_back, back, integral),
-        );
+        // Written out per arm, not as closures: a closure is compiled apart,
+        // without the lane kernel's instruction set.
+        st.integral = match self.aw {
+            Some(AntiWindup::Clamping) => self.clamped(e, raw, lo, hi, st.integral, integral),
+            Some(AntiWindup::BackCalculation) => self.hkb.mul_add(cmd - raw, integral),
+            Some(AntiWindup::None) => integral,
+            None => R::select(
+                self.aw_clamp,
+                self.clamped(e, raw, lo, hi, st.integral, integral),
+                R::select(
+                    self.aw_back,
+                    self.hkb.mul_add(cmd - raw, integral),
+                    integral,
+                ),
+            ),
+        };
         cmd
     }
 }
@@ -734,6 +774,7 @@ pub struct LawConsts<R: Real> {
     command: R,
     is_semi: R::Mask,
     any_pid: bool,
+    any_passive: bool,
     any_semi: bool,
     is_switch: R::Mask,
     any_switch: bool,
@@ -772,6 +813,7 @@ impl<R: Real> LawConsts<R> {
             }),
             is_semi: R::mask_from_fn(|l| semi(l).is_some()),
             any_pid: lanes.clone().any(|l| pid(l).is_some()),
+            any_passive: lanes.clone().any(|l| matches!(law(l), Law::Passive { .. })),
             any_semi: lanes.clone().any(|l| semi(l).is_some()),
             period: R::splat(period),
             pid: PidConsts::gather(pid, period),
@@ -789,7 +831,11 @@ impl<R: Real> LawConsts<R> {
         if self.any_pid {
             let e = -(self.pid.measure(m) + noise);
             let u = self.pid.step(pid, e, self.period, r.lo, r.hi);
-            cmd = R::select(self.passive, cmd, u);
+            cmd = if self.any_passive {
+                R::select(self.passive, cmd, u)
+            } else {
+                u
+            };
         }
         if self.any_semi {
             let v2 = m.v2 + noise;

@@ -41,6 +41,13 @@ pub struct BaseTable {
     stride: usize,
 }
 
+/// The table of a loop that reads none (`run`'s `ONE_TABLE` = false).
+static EMPTY_TABLE: BaseTable = BaseTable {
+    z: Vec::new(),
+    v: Vec::new(),
+    stride: 0,
+};
+
 /// Runs with more half-step samples than this tabulate block by block
 /// instead (memory cap: 32 MiB per table).
 pub const MAX_TABLE_SAMPLES: usize = 1 << 21;
@@ -292,9 +299,11 @@ impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
 /// delay, `N` live state components; missing lanes repeat the last
 /// scenario, their results dropped); `tables`: whole-run base-motion
 /// tables, one for every lane or one per scenario of `block` (None: filled
-/// block by block); `trace`: record lane 0 every so many steps.
+/// block by block); `trace`: record lane 0 every so many steps. `ONE_TABLE`:
+/// `tables` is one table for every lane (the commonest block, common random
+/// numbers), compiled apart so its loop reads the table directly.
 #[inline(always)]
-pub fn run<R: Real, const N: usize>(
+pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
     mut trace: Option<(&mut Trace, usize)>,
@@ -321,6 +330,25 @@ pub fn run<R: Real, const N: usize>(
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
     let noisy = sensors.iter().any(|s| s.0 > 0.0);
     let mut base = Base::<R>::new(lane, tables, per_step * BLOCK + 1);
+    let one: &BaseTable = match tables {
+        Some([t]) if ONE_TABLE => t,
+        _ => {
+            assert!(!ONE_TABLE, "ONE_TABLE needs exactly one table");
+            &EMPTY_TABLE
+        }
+    };
+    let mut one_at = 0usize;
+    // (z0, ż0) at half-step sample j of the current block.
+    macro_rules! base_at {
+        ($j:expr) => {
+            if ONE_TABLE {
+                let i = one_at + $j;
+                (R::splat(one.z[i]), R::splat(one.v[i]))
+            } else {
+                base.at($j)
+            }
+        };
+    }
 
     let zero = R::splat(0.0);
     let mut x: [R; N] = std::array::from_fn(|i| R::from_fn(|l| lane(l).x0[i]));
@@ -334,16 +362,21 @@ pub fn run<R: Real, const N: usize>(
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
+    let mut any_diverged = false;
     let mut block_start = 0usize;
 
-    for k in 0..=n {
+    for k in 0..n + 1 {
         if k % BLOCK == 0 && k < n {
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
-            base.refill(k, k as f64 * dt, 0.5 * h, m);
+            if ONE_TABLE {
+                one_at = (k / BLOCK) * one.stride;
+            } else {
+                base.refill(k, k as f64 * dt, 0.5 * h, m);
+            }
         }
         let j = per_step * (k - block_start);
-        let (z0, v0) = base.at(j);
+        let (z0, v0) = base_at!(j);
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
@@ -433,11 +466,11 @@ pub fn run<R: Real, const N: usize>(
         for s in 0..subs {
             let jj = j + 2 * s;
             if s > 0 {
-                let (zs, vs) = base.at(jj);
+                let (zs, vs) = base_at!(jj);
                 mount.eval(&x, zs, vs, cmd, &mut k1);
             }
-            let (zm, vm) = base.at(jj + 1);
-            let (ze, ve) = base.at(jj + 2);
+            let (zm, vm) = base_at!(jj + 1);
+            let (ze, ve) = base_at!(jj + 2);
             let k1s = k1;
             let stage = MountStage {
                 mount: &mount,
@@ -447,18 +480,25 @@ pub fn run<R: Real, const N: usize>(
             };
             rk4_step(&mut x, h, &k1s, &stage);
         }
+        // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
+        // separate finiteness test.
         let limit = R::splat(DIVERGENCE_LIMIT);
         let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
-        for xi in &x {
+        ok = ok & x[V1].is_finite() & x[V2].is_finite();
+        for xi in &x[LAG..] {
             ok = ok & xi.is_finite();
         }
-        let first = !ok & diverged_step.eq(zero);
-        diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
-        if R::WIDTH == 1 {
-            if !R::all(ok) {
+        // One test per step while every lane is fine (the common case); the
+        // step of the first failure is then recorded lane by lane.
+        if !R::all(ok) {
+            let first = !ok & diverged_step.eq(zero);
+            diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
+            if R::WIDTH == 1 {
                 break;
             }
-        } else if (k + 1) % BLOCK == 0 && R::all(diverged_step.gt(zero)) {
+            any_diverged = true;
+        }
+        if R::WIDTH > 1 && any_diverged && (k + 1) % BLOCK == 0 && R::all(diverged_step.gt(zero)) {
             break;
         }
     }

@@ -127,12 +127,17 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     let lanes = block_lanes();
     assert!(!scenarios.is_empty() && scenarios.len() <= lanes);
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
+    // One table for every lane: a loop of its own (see kernel::run).
+    let one = matches!(tables, Some([_]));
     macro_rules! widths {
         ($f:ident) => {
-            match width {
-                4 => $f::<4>(scenarios, tables),
-                5 => $f::<5>(scenarios, tables),
-                _ => $f::<{ crate::model::STATE_LEN }>(scenarios, tables),
+            match (width, one) {
+                (4, true) => $f::<4, true>(scenarios, tables),
+                (4, false) => $f::<4, false>(scenarios, tables),
+                (5, true) => $f::<5, true>(scenarios, tables),
+                (5, false) => $f::<5, false>(scenarios, tables),
+                (_, true) => $f::<{ crate::model::STATE_LEN }, true>(scenarios, tables),
+                (_, false) => $f::<{ crate::model::STATE_LEN }, false>(scenarios, tables),
             }
         };
     }
@@ -153,25 +158,25 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
 // portable build) — so every variant gives the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const N: usize>(
+unsafe fn run_avx512<const N: usize, const ONE: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x16, N>(block, tables, None)
+    kernel::run::<F64x16, N, ONE>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const N: usize>(
+unsafe fn run_avx2<const N: usize, const ONE: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x8, N>(block, tables, None)
+    kernel::run::<F64x8, N, ONE>(block, tables, None)
 }
 
-fn run_portable<const N: usize>(
+fn run_portable<const N: usize, const ONE: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<8>, N>(block, tables, None)
+    kernel::run::<Lanes<8>, N, ONE>(block, tables, None)
 }
