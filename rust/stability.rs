@@ -6,6 +6,8 @@
 //! the MR models' stiff internals are sub-stepped instead
 //! ([`crate::model::Mount::substeps`], `rust/substeps.rs`).
 
+use std::cell::RefCell;
+
 use nalgebra::{Complex, SMatrix};
 
 use crate::error::{Error, Result};
@@ -47,6 +49,27 @@ fn stable(eigs: &[Complex<f64>], h: f64) -> bool {
 /// `beta2s` (N·s/m; non-finite or negative values are skipped: an
 /// idealised actuator's unbounded range has no linear bound to check).
 pub fn check_damped_step(plant: &Plant, beta2s: &[f64], dt: f64) -> Result<()> {
+    // A sweep builds many scenarios on one plant and damper range (only gains
+    // or disturbances vary): the last answer is kept per thread, as the
+    // sub-step rule's is.
+    type Key = (Plant, Vec<u64>, u64);
+    thread_local! {
+        static LAST: RefCell<Option<(Key, Result<()>)>> = const { RefCell::new(None) };
+    }
+    let bits: Vec<u64> = beta2s.iter().map(|b| b.to_bits()).collect();
+    LAST.with(|last| {
+        if let Some(((p, b, d), res)) = last.borrow().as_ref() {
+            if *d == dt.to_bits() && *b == bits && p == plant {
+                return res.clone();
+            }
+        }
+        let res = check_damped_step_uncached(plant, beta2s, dt);
+        *last.borrow_mut() = Some(((plant.clone(), bits, dt.to_bits()), res.clone()));
+        res
+    })
+}
+
+fn check_damped_step_uncached(plant: &Plant, beta2s: &[f64], dt: f64) -> Result<()> {
     for &b2 in beta2s.iter().filter(|b| b.is_finite() && **b >= 0.0) {
         let eigs = eigenvalues(plant, b2);
         if stable(&eigs, dt) {
