@@ -59,12 +59,18 @@ from mrsweep.signals import critical
 __all__ = ["BACKENDS", "ChunkError", "default_chunk_size", "read_results", "sweep"]
 
 BACKENDS: tuple[str, ...] = ("threads", "loky", "dask")
-#: A chunk is worth one call into Rust at about this many RK4 steps (≈ 0.2–1 s).
-TARGET_CHUNK_STEPS = 5_000_000
+#: A chunk is worth one call into Rust at about this many RK4 steps (≈ 0.25 s of
+#: one core at lane speed, a few seconds for Bouc–Wen), so that writing its part
+#: (a few ms) stays a few per cent of computing it.
+TARGET_CHUNK_STEPS = 50_000_000
 #: ... but every worker should get at least this many chunks (load balance).
 MIN_CHUNKS_PER_WORKER = 4
 #: ... and no chunk holds more scenarios than this (memory per chunk in flight).
-MAX_CHUNK_SIZE = 5_000
+MAX_CHUNK_SIZE = 4_992
+#: Chunks of 16 scenarios or more are a multiple of this: the widest lane block
+#: (rust/lanes.rs), so no block of a chunk runs part-empty (100 scenarios would
+#: run 7 blocks of 16 lanes for 6.25 blocks of work).
+LANE_BLOCK = 16
 #: Grids larger than this warn with their size before running.
 LARGE_GRID = 5_000_000
 #: The manifest is rewritten at most this often while chunks finish (seconds).
@@ -200,8 +206,15 @@ def default_chunk_size(cfg: Config, jobs: int) -> int:
     ``MIN_CHUNKS_PER_WORKER`` chunks per worker, at most ``MAX_CHUNK_SIZE``."""
     by_work = TARGET_CHUNK_STEPS / _steps_per_scenario(cfg)
     by_balance = cfg.n_scenarios / (MIN_CHUNKS_PER_WORKER * max(jobs, 1))
-    size = min(by_work, by_balance, MAX_CHUNK_SIZE)
-    return max(1, int(size))
+    size = max(1, int(min(by_work, by_balance, MAX_CHUNK_SIZE)))
+    if size < LANE_BLOCK:
+        return size
+    # Whole lane blocks, then the same number of chunks made as even as whole
+    # blocks allow (never larger: both steps round down or keep the count).
+    size -= size % LANE_BLOCK
+    n_chunks = -(-cfg.n_scenarios // size)
+    blocks = -(-cfg.n_scenarios // (n_chunks * LANE_BLOCK))
+    return min(size, blocks * LANE_BLOCK)
 
 
 # ---------------------------------------------------------------- backends
