@@ -33,6 +33,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
+# Each timing is the best of 3 calls after a warm-up, by the wall clock and by
+# the calling thread's CPU time (on a shared machine the CPU time is the
+# steadier of the two: it does not count the time another process held the core).
 KERNEL = r"""
 import json, sys, time
 sys.path.insert(0, {benches!r})
@@ -40,8 +43,12 @@ import peers
 cfg, bc = peers.load_bench({steps})
 run = peers.kernel_runner(cfg, cfg.n_scenarios)
 run()
-t = time.perf_counter(); run(); el = time.perf_counter() - t
-print(json.dumps({{"sps": cfg.n_scenarios * {steps} / el}}))
+wall, cpu = [], []
+for _ in range(3):
+    t = time.perf_counter(); c = time.thread_time(); run()
+    wall.append(time.perf_counter() - t); cpu.append(time.thread_time() - c)
+n = cfg.n_scenarios * {steps}
+print(json.dumps({{"sps": n / min(wall), "cpu_sps": n / min(cpu)}}))
 """
 
 SWEEP = r"""
@@ -52,13 +59,19 @@ top = peers.bench_toml({steps})
 cfg, bc = peers.load_bench({steps})
 run = peers.kernel_runner(cfg, cfg.n_scenarios)
 run()
-t = time.perf_counter(); run(); k = time.perf_counter() - t
-with tempfile.TemporaryDirectory() as d:
-    t = time.perf_counter()
+with tempfile.TemporaryDirectory() as d:  # warm-up: imports, first Parquet write
     mrsweep.sweep(top, output=d + "/out", jobs=1, progress=False)
-    s = time.perf_counter() - t
+kw, kc, sw, sc = [], [], [], []
+for _ in range(2):
+    t = time.perf_counter(); c = time.process_time(); run()
+    kw.append(time.perf_counter() - t); kc.append(time.process_time() - c)
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter(); c = time.process_time()
+        mrsweep.sweep(top, output=d + "/out", jobs=1, progress=False)
+        sw.append(time.perf_counter() - t); sc.append(time.process_time() - c)
 n = cfg.n_scenarios * {steps}
-print(json.dumps({{"sps": n / s, "kernel_sps": n / k}}))
+print(json.dumps({{"sps": n / min(sw), "kernel_sps": n / min(kw),
+                  "cpu_sps": n / min(sc), "kernel_cpu_sps": n / min(kc)}}))
 """
 
 
@@ -68,7 +81,8 @@ def py_json(python: str, code: str, env: dict[str, str] | None = None) -> dict:
         capture_output=True,
         text=True,
         check=False,
-        env={**os.environ, **(env or {})},
+        # numpy's BLAS threads would spin beside the one-core kernel.
+        env={**os.environ, "OPENBLAS_NUM_THREADS": "1", **(env or {})},
         cwd=str(REPO),
     )
     if r.returncode != 0:
@@ -97,11 +111,21 @@ def c_reference(steps: int) -> tuple[Path | None, str]:
     return exe, msg
 
 
-def c_sps(exe: Path, n: int, steps: int) -> float:
-    # limit.c runs its own step count (50,000); steps/s is per RK4 step.
+def c_sps(exe: Path, n: int, steps: int) -> tuple[float, float]:
+    """limit.c's own steps/s (wall clock; it runs its own 50,000 steps per
+    scenario) and the same by the child's CPU time (user + system)."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = subprocess.run([str(exe), str(n), "0", "1"], capture_output=True, text=True, check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     fields = dict(kv.split("=", 1) for kv in r.stdout.split() if "=" in kv)
-    return float(fields["steps_per_s"])
+    return float(fields["steps_per_s"]), n * C_REF_STEPS / cpu
+
+
+#: RK4 steps per scenario of the C reference (limit.c).
+C_REF_STEPS = 50_000
 
 
 def cpu_model() -> str:
@@ -111,13 +135,27 @@ def cpu_model() -> str:
     return "unknown"
 
 
+def lane_variant() -> str:
+    """The variant rust/lanes.rs picks on this CPU when none is forced."""
+    flags: set[str] = set()
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            break
+    if {"avx512f", "fma"} <= flags:
+        return "avx512"
+    if {"avx2", "fma"} <= flags:
+        return "avx2"
+    return "portable"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--baseline-python", required=True)
     ap.add_argument("--baseline-repo", type=Path, default=None)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--paper-rounds", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=20_000)
+    ap.add_argument("--steps", type=int, default=50_000)  # the bench case: 5 s at 1e-4
     a = ap.parse_args()
     new_py = sys.executable
     benches = str(HERE)
@@ -132,15 +170,23 @@ def main() -> int:
     def add(name: str, v: float) -> None:
         rows.setdefault(name, []).append(v)
 
+    def add_kernel(name: str, out: dict) -> None:
+        add(name, out["sps"])
+        add(name + "-cpu", out["cpu_sps"])
+
     for r in range(a.rounds):
-        add("kernel-new", py_json(new_py, k)["sps"])
-        add("kernel-base", py_json(a.baseline_python, k)["sps"])
-        add("kernel-new-avx2", py_json(new_py, k, {"MRSWEEP_ISA": "avx2"})["sps"])
+        add_kernel("kernel-new", py_json(new_py, k))
+        add_kernel("kernel-base", py_json(a.baseline_python, k))
+        add_kernel("kernel-new-avx2", py_json(new_py, k, {"MRSWEEP_ISA": "avx2"}))
         if exe is not None:
-            add("c-ref-1t", c_sps(exe, 2000, a.steps))
+            wall, cpu = c_sps(exe, 2000, a.steps)
+            add("c-ref-1t", wall)
+            add("c-ref-1t-cpu", cpu)
         s = py_json(new_py, sw)
         add("sweep-j1", s["sps"])
         add("sweep-j1-kernel", s["kernel_sps"])
+        add("sweep-j1-cpu", s["cpu_sps"])
+        add("sweep-j1-kernel-cpu", s["kernel_cpu_sps"])
         if r < a.paper_rounds:
             add("paper-j2-new-s", paper_seconds(new_py, base_paper))
             add("paper-j2-base-s", paper_seconds(a.baseline_python, base_paper))
@@ -152,6 +198,10 @@ def main() -> int:
     print()
     print(
         f"CPU {cpu_model()}; {os.cpu_count()} CPUs; load {os.getloadavg()}; bench case 2,000 x {a.steps} steps"
+    )
+    print(
+        f"lane variant: {lane_variant()} (kernel-new, sweep, paper); avx2 forced (kernel-new-avx2); "
+        "'-cpu' rows: by CPU time"
     )
     print("| figure | median | per-round range |")
     print("|---|---:|---|")
@@ -170,11 +220,19 @@ def main() -> int:
     print()
     print("| target | ratio (median of per-round ratios [range]) |")
     print("|---|---|")
-    print(f"| bench-case kernel new / before (≥ 0.95) | {ratio('kernel-new', 'kernel-base')} |")
-    print(
-        f"| AVX2-forced kernel / C reference 1 thread (≥ 1.0) | {ratio('kernel-new-avx2', 'c-ref-1t')} |"
-    )
-    print(f"| sweep(jobs=1) / its kernel (≥ 0.95) | {ratio('sweep-j1', 'sweep-j1-kernel')} |")
+    for clock, sfx in (("wall clock", ""), ("CPU time", "-cpu")):
+        print(
+            f"| bench-case kernel new / before (≥ 0.95), {clock} "
+            f"| {ratio('kernel-new' + sfx, 'kernel-base' + sfx)} |"
+        )
+        print(
+            f"| AVX2-forced kernel / C reference 1 thread (≥ 1.0), {clock} "
+            f"| {ratio('kernel-new-avx2' + sfx, 'c-ref-1t' + sfx)} |"
+        )
+        print(
+            f"| sweep(jobs=1) / its kernel (≥ 0.95), {clock} "
+            f"| {ratio('sweep-j1' + sfx, 'sweep-j1-kernel' + sfx)} |"
+        )
     print(
         f"| paper.toml -j 2: before / new time (≥ 8) | {ratio('paper-j2-new-s', 'paper-j2-base-s', invert=True)} |"
     )
