@@ -11,7 +11,7 @@
 use crate::error::{Error, Result};
 use std::sync::Arc;
 
-use crate::kernel::{one_frequency, table_for, BaseTable};
+use crate::kernel::{one_frequency, table_for, table_ready, BaseTable};
 use crate::lanes::{block_key, block_lanes, run_block, same_block};
 use crate::metrics::N_METRICS;
 use crate::params::Params;
@@ -54,6 +54,27 @@ pub fn build_scenarios(
     Ok(out)
 }
 
+/// Runs the lane block of `scenarios[ids]`, storing its results.
+fn run_listed(scenarios: &[Scenario], ids: &[usize], results: &mut [Option<SimResult>]) {
+    let block: Vec<&Scenario> = ids.iter().map(|&i| &scenarios[i]).collect();
+    let first = block[0];
+    // Whole-run tables from the process-wide cache: one when the block
+    // shares a realisation, else one per lane (harmonics of one frequency
+    // share a unit phasor instead).
+    let shared = block.iter().all(|s| s.disturbance == first.disturbance);
+    let tables: Option<Vec<Arc<BaseTable>>> = if shared {
+        table_for(first).map(|t| vec![t])
+    } else if one_frequency(&block) {
+        None
+    } else {
+        block.iter().map(|s| table_for(s)).collect()
+    };
+    let refs: Option<Vec<&BaseTable>> = tables.as_ref().map(|t| t.iter().map(|t| &**t).collect());
+    for (&i, r) in ids.iter().zip(run_block(&block, refs.as_deref())) {
+        results[i] = Some(r);
+    }
+}
+
 /// Runs the chunk; `fast` = false forces the scalar path (for tests and
 /// benches of the two paths side by side).
 pub fn run_batch_with(
@@ -73,6 +94,8 @@ pub fn run_batch_with(
     let mut lane_ids: Vec<usize> = if fast { (0..n).collect() } else { Vec::new() };
     lane_ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
     let lanes = block_lanes();
+    // The lane blocks: runs of up to `lanes` scenarios that may run together.
+    let mut blocks: Vec<(usize, usize)> = Vec::new();
     let mut start = 0;
     while start < lane_ids.len() {
         let first = &scenarios[lane_ids[start]];
@@ -83,30 +106,26 @@ pub fn run_batch_with(
         {
             end += 1;
         }
-        let block: Vec<&Scenario> = lane_ids[start..end]
-            .iter()
-            .map(|&i| &scenarios[i])
-            .collect();
-        // Whole-run tables from the per-thread cache: one when the block
-        // shares a realisation, else one per lane (harmonics of one
-        // frequency share a unit phasor instead).
-        let shared = block.iter().all(|s| s.disturbance == first.disturbance);
-        let tables: Option<Vec<Arc<BaseTable>>> = if shared {
-            table_for(first).map(|t| vec![t])
-        } else if one_frequency(&block) {
-            None
-        } else {
-            block.iter().map(|s| table_for(s)).collect()
-        };
-        let refs: Option<Vec<&BaseTable>> =
-            tables.as_ref().map(|t| t.iter().map(|t| &**t).collect());
-        for (&i, r) in lane_ids[start..end]
-            .iter()
-            .zip(run_block(&block, refs.as_deref()))
-        {
-            results[i] = Some(r);
-        }
+        blocks.push((start, end));
         start = end;
+    }
+    // Blocks whose shared table another worker is building run after the
+    // rest (by then it is built), so two workers on one replicate do not
+    // queue behind one table; the order changes no result.
+    let mut later = Vec::new();
+    for &(start, end) in &blocks {
+        let first = &scenarios[lane_ids[start]];
+        let shared = lane_ids[start..end]
+            .iter()
+            .all(|&i| scenarios[i].disturbance == first.disturbance);
+        if shared && !table_ready(first) {
+            later.push((start, end));
+            continue;
+        }
+        run_listed(&scenarios, &lane_ids[start..end], &mut results);
+    }
+    for &(start, end) in &later {
+        run_listed(&scenarios, &lane_ids[start..end], &mut results);
     }
     let mut out = BatchOutput {
         metrics: vec![Vec::with_capacity(n); N_METRICS],

@@ -8,6 +8,7 @@
 //! operations the width-1 instance computes, so a scenario's result is the
 //! same bits whichever lane, block or chunk it ran in.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
 use rand_chacha::ChaCha8Rng;
@@ -53,17 +54,22 @@ static EMPTY_TABLE: BaseTable = BaseTable {
 pub const MAX_TABLE_SAMPLES: usize = 1 << 21;
 
 impl BaseTable {
+    /// Samples of `s`'s table (None: too long to tabulate).
+    fn len_for(s: &Scenario) -> Option<usize> {
+        let stride = 2 * s.substeps * BLOCK + 1;
+        let len = s.n_steps.div_ceil(BLOCK).saturating_mul(stride);
+        (len <= MAX_TABLE_SAMPLES).then_some(len)
+    }
+
     pub fn new(s: &Scenario) -> Option<Self> {
         let n = s.n_steps;
         let per_step = 2 * s.substeps;
         let stride = per_step * BLOCK + 1;
         let blocks = n.div_ceil(BLOCK);
-        if blocks.saturating_mul(stride) > MAX_TABLE_SAMPLES {
-            return None;
-        }
+        let len = Self::len_for(s)?;
         let h = s.dt / s.substeps as f64;
-        let mut z = vec![0.0; blocks * stride];
-        let mut v = vec![0.0; blocks * stride];
+        let mut z = vec![0.0; len];
+        let mut v = vec![0.0; len];
         for b in 0..blocks {
             let k = b * BLOCK;
             let m = per_step * BLOCK.min(n - k) + 1;
@@ -77,10 +83,6 @@ impl BaseTable {
         }
         Some(BaseTable { z, v, stride })
     }
-
-    fn bytes(&self) -> usize {
-        16 * self.z.len()
-    }
 }
 
 /// Runs' base-motion tables kept for the process, up to
@@ -91,9 +93,17 @@ impl BaseTable {
 /// are dropped first; tables of the current grid are kept and newcomers are
 /// not (a study cycles through its replicates case after case: keeping the
 /// first ones serves every later case, where evicting the oldest would serve
-/// none). The cache changes only speed: a table is the samples the loop
-/// would fill.
-type CachedTable = ((u64, usize, usize), Disturbance, Arc<BaseTable>);
+/// none). Each table is built once, by the first thread that asks for it:
+/// two workers on two cases of one replicate would otherwise both build it
+/// (a 256-component table of 5 s at dt = 2e-4 s is ~10 ms of one core). The
+/// cache changes only speed: a table is the samples the loop would fill.
+struct Slot {
+    table: OnceLock<Arc<BaseTable>>,
+    /// A thread is building (or has built) the table.
+    claimed: AtomicBool,
+}
+
+type CachedTable = ((u64, usize, usize), Disturbance, usize, Arc<Slot>);
 
 static TABLES: Mutex<Vec<CachedTable>> = Mutex::new(Vec::new());
 
@@ -108,38 +118,70 @@ fn table_cache_bytes() -> usize {
     })
 }
 
-/// The whole-run table of `s`'s base motion (built, or from the cache);
-/// None when the run is too long to tabulate.
+fn table_key(s: &Scenario) -> (u64, usize, usize) {
+    (s.dt.to_bits(), s.n_steps, s.substeps)
+}
+
+/// Whether `s`'s table can be had without waiting: built, or not being
+/// built by another thread (batch.rs runs such blocks first).
+pub fn table_ready(s: &Scenario) -> bool {
+    let key = table_key(s);
+    let cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+    cache
+        .iter()
+        .find(|(k, d, _, _)| *k == key && *d == s.disturbance)
+        .is_none_or(|(_, _, _, slot)| {
+            slot.table.get().is_some() || !slot.claimed.load(Ordering::Acquire)
+        })
+}
+
+/// The whole-run table of `s`'s base motion (built, from the cache, or
+/// waited for while another thread builds it); None when the run is too
+/// long to tabulate.
 pub fn table_for(s: &Scenario) -> Option<Arc<BaseTable>> {
-    let key = (s.dt.to_bits(), s.n_steps, s.substeps);
-    {
-        let cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((_, _, t)) = cache
+    let key = table_key(s);
+    let bytes = 16 * BaseTable::len_for(s)?;
+    let slot = {
+        let mut cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, _, _, slot)) = cache
             .iter()
-            .find(|(k, d, _)| *k == key && *d == s.disturbance)
+            .find(|(k, d, _, _)| *k == key && *d == s.disturbance)
         {
-            return Some(t.clone());
-        }
-    }
-    // Built outside the lock: another thread may build the same table at
-    // the same time; both are the same samples.
-    let table = Arc::new(BaseTable::new(s)?);
-    let mut cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
-    let cap = table_cache_bytes();
-    let mut bytes: usize = cache.iter().map(|(_, _, t)| t.bytes()).sum();
-    if bytes + table.bytes() > cap {
-        cache.retain(|(k, _, t)| {
-            let keep = *k == key;
-            if !keep {
-                bytes -= t.bytes();
+            Some(slot.clone())
+        } else {
+            let cap = table_cache_bytes();
+            let mut used: usize = cache.iter().map(|e| e.2).sum();
+            if used + bytes > cap {
+                cache.retain(|(k, _, b, _)| {
+                    let keep = *k == key;
+                    if !keep {
+                        used -= b;
+                    }
+                    keep
+                });
             }
-            keep
-        });
+            (used + bytes <= cap).then(|| {
+                let slot = Arc::new(Slot {
+                    table: OnceLock::new(),
+                    claimed: AtomicBool::new(false),
+                });
+                cache.push((key, s.disturbance.clone(), bytes, slot.clone()));
+                slot
+            })
+        }
+    };
+    // Built outside the lock; a second thread asking for the same table
+    // waits for this one rather than building it again.
+    match slot {
+        Some(slot) => {
+            slot.claimed.store(true, Ordering::Release);
+            let table = slot
+                .table
+                .get_or_init(|| Arc::new(BaseTable::new(s).expect("len_for checked the length")));
+            Some(table.clone())
+        }
+        None => BaseTable::new(s).map(Arc::new),
     }
-    if bytes + table.bytes() <= cap {
-        cache.push((key, s.disturbance.clone(), table.clone()));
-    }
-    Some(table)
 }
 
 /// Whether every scenario is a harmonic of one frequency (the unit-phasor

@@ -379,3 +379,45 @@ fn block_split_does_not_change_results() {
         }
     }
 }
+
+#[test]
+fn workers_share_each_table_and_results_do_not_depend_on_them() {
+    // Two workers on one replicate's band-limited noise (a run length no
+    // other test uses, so the tables are new): each table is built once and
+    // handed to both, and a chunk's bits do not depend on which worker
+    // built its tables or on the order its blocks ran in.
+    let p = disturbance(reference(), "band-limited-noise").with("run.t_end", 0.0377);
+    let s = crate::scenario::Scenario::from_params(&p, 7).unwrap();
+    let barrier = std::sync::Barrier::new(2);
+    let (a, b) = std::thread::scope(|sc| {
+        let get = || {
+            barrier.wait();
+            crate::kernel::table_for(&s).expect("short enough to tabulate")
+        };
+        let a = sc.spawn(get);
+        let b = sc.spawn(get);
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    assert!(std::sync::Arc::ptr_eq(&a, &b), "the table was built twice");
+
+    let p = p.with("run.t_end", 0.0411);
+    let n = 48;
+    let cmd: Vec<f64> = (0..n).map(|i| 500.0 + 50.0 * (i % 9) as f64).collect();
+    let seeds: Vec<u64> = (0..n as u64).map(|i| i % 6).collect();
+    let cols: Vec<(&str, &[f64])> = vec![("controller.command", &cmd)];
+    let run = || batch_bits(&run_batch(&p, &cols, &seeds).unwrap());
+    let together = std::thread::scope(|sc| {
+        let a = sc.spawn(|| {
+            barrier.wait();
+            run()
+        });
+        let b = sc.spawn(|| {
+            barrier.wait();
+            run()
+        });
+        [a.join().unwrap(), b.join().unwrap()]
+    });
+    let alone = run();
+    assert_eq!(together[0], alone);
+    assert_eq!(together[1], alone);
+}
