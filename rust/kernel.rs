@@ -326,7 +326,7 @@ impl<'a, R: Real> Base<'a, R> {
 
 /// The mount at an RK4 stage: base motion at t + h/2 and t + h, the held
 /// command.
-struct MountStage<'a, R: Real> {
+struct MountStage<'a, R: Real, const SPRING: bool> {
     mount: &'a MountConsts<R>,
     mid: (R, R),
     end: (R, R),
@@ -334,11 +334,12 @@ struct MountStage<'a, R: Real> {
     kcmd: R,
 }
 
-impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
+impl<R: Real, const N: usize, const SPRING: bool> Stage<R, N> for MountStage<'_, R, SPRING> {
     #[inline(always)]
     fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
         let (z0, v0) = if end { self.end } else { self.mid };
-        self.mount.eval(x, z0, v0, self.cmd, self.kcmd, dx);
+        self.mount
+            .eval_in::<N, SPRING>(x, z0, v0, self.cmd, self.kcmd, dx);
     }
 }
 
@@ -348,9 +349,10 @@ impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
 /// tables, one for every lane or one per scenario of `block` (None: filled
 /// block by block); `trace`: record lane 0 every so many steps. `ONE_TABLE`:
 /// `tables` is one table for every lane (the commonest block, common random
-/// numbers), compiled apart so its loop reads the table directly.
+/// numbers), compiled apart so its loop reads the table directly; `SPRING`
+/// = false: no lane has an MR spring (its code path compiled out).
 #[inline(always)]
-pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
+pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
     mut trace: Option<(&mut Trace, usize)>,
@@ -366,6 +368,10 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
     let per_step = 2 * subs;
     let period = s0.controller.sample_period();
     let mount = MountConsts::<R>::gather(|l| &lane(l).mount);
+    assert!(
+        SPRING || mount.spring.is_none(),
+        "SPRING = false with an MR spring"
+    );
     let law = LawConsts::<R>::gather(|l| &lane(l).controller, period);
     let bouc_wen = matches!(mount.damper.kind, DamperKind::BoucWen(_));
     let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
@@ -429,7 +435,7 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
-            let o = mount.eval(&x, z0, v0, cmd, kcmd, &mut scratch);
+            let o = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, &mut scratch);
             (o.a2, o.damper_force)
         } else {
             (zero, zero)
@@ -462,7 +468,7 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
                 }
             }
             cmd = law.sample(&mut pid, &seen, noise, noise_v1);
-            if let Some(sp) = &mount.spring {
+            if let (true, Some(sp)) = (SPRING, &mount.spring) {
                 // The tachometer: each lane's excitation frequency now.
                 let f_exc = if sp.any_tuned {
                     let t = k as f64 * dt;
@@ -494,7 +500,7 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
                 x[BW_U] = cmd;
             }
         }
-        let out = mount.eval(&x, z0, v0, cmd, kcmd, &mut k1);
+        let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, &mut k1);
         if k >= first_metric_step {
             acc.record(&Point {
                 z0,
@@ -533,12 +539,12 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool>(
             let jj = j + 2 * s;
             if s > 0 {
                 let (zs, vs) = base_at!(jj);
-                mount.eval(&x, zs, vs, cmd, kcmd, &mut k1);
+                mount.eval_in::<N, SPRING>(&x, zs, vs, cmd, kcmd, &mut k1);
             }
             let (zm, vm) = base_at!(jj + 1);
             let (ze, ve) = base_at!(jj + 2);
             let k1s = k1;
-            let stage = MountStage {
+            let stage = MountStage::<R, SPRING> {
                 mount: &mount,
                 mid: (zm, vm),
                 end: (ze, ve),

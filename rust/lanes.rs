@@ -138,17 +138,18 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     let lanes = block_lanes();
     assert!(!scenarios.is_empty() && scenarios.len() <= lanes);
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
-    // One table for every lane: a loop of its own (see kernel::run).
-    let one = matches!(tables, Some([_]));
+    // One table for every lane and no MR spring, the commonest block: a
+    // loop of its own (see kernel::run).
+    let lean = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
     macro_rules! widths {
         ($f:ident) => {
-            match (width, one) {
-                (4, true) => $f::<4, true>(scenarios, tables),
-                (4, false) => $f::<4, false>(scenarios, tables),
-                (5, true) => $f::<5, true>(scenarios, tables),
-                (5, false) => $f::<5, false>(scenarios, tables),
-                (_, true) => $f::<{ crate::model::STATE_LEN }, true>(scenarios, tables),
-                (_, false) => $f::<{ crate::model::STATE_LEN }, false>(scenarios, tables),
+            match (width, lean) {
+                (4, true) => $f::<4, true, false>(scenarios, tables),
+                (4, false) => $f::<4, false, true>(scenarios, tables),
+                (5, true) => $f::<5, true, false>(scenarios, tables),
+                (5, false) => $f::<5, false, true>(scenarios, tables),
+                (_, true) => $f::<{ crate::model::STATE_LEN }, true, false>(scenarios, tables),
+                (_, false) => $f::<{ crate::model::STATE_LEN }, false, true>(scenarios, tables),
             }
         };
     }
@@ -169,25 +170,25 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
 // portable build) — so every variant gives the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const N: usize, const ONE: bool>(
+unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x16, N, ONE>(block, tables, None)
+    kernel::run::<F64x16, N, ONE, SPRING>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const N: usize, const ONE: bool>(
+unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x8, N, ONE>(block, tables, None)
+    kernel::run::<F64x8, N, ONE, SPRING>(block, tables, None)
 }
 
-fn run_portable<const N: usize, const ONE: bool>(
+fn run_portable<const N: usize, const ONE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<8>, N, ONE>(block, tables, None)
+    kernel::run::<Lanes<8>, N, ONE, SPRING>(block, tables, None)
 }

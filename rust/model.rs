@@ -307,6 +307,22 @@ impl<R: Real> MountConsts<R> {
         kcmd: R,
         dx: &mut [R; N],
     ) -> Outputs<R> {
+        self.eval_in::<N, true>(x, z0, v0, cmd, kcmd, dx)
+    }
+
+    /// [`Self::eval`]; `SPRING` = false: the caller knows no lane has an MR
+    /// spring (the lane kernel's commonest blocks are compiled without the
+    /// spring's path).
+    #[inline(always)]
+    pub fn eval_in<const N: usize, const SPRING: bool>(
+        &self,
+        x: &[R; N],
+        z0: R,
+        v0: R,
+        cmd: R,
+        kcmd: R,
+        dx: &mut [R; N],
+    ) -> Outputs<R> {
         let p = &self.plant;
         let s1 = x[Z1] - z0;
         let r1 = x[V1] - v0;
@@ -319,7 +335,8 @@ impl<R: Real> MountConsts<R> {
             .damper
             .force_and_deriv::<N, true>(s2, r2, x, cmd, effective_cmd, dx);
         let lifted2 = s2.gt(p.delta2);
-        let (stiffness, spring_force) = match &self.spring {
+        let spring = if SPRING { self.spring.as_ref() } else { None };
+        let (stiffness, spring_force) = match spring {
             None => (p.c2, p.c2.mul_add(s2, fd)),
             Some(sp) => {
                 let c2 = sp.stiffness(x, kcmd, dx);
