@@ -357,6 +357,15 @@ fn metrics_from_trace(
     let max = |f: &dyn Fn(usize) -> f64| idx.iter().map(|&k| f(k)).fold(0.0, f64::max);
     let z2_rms = mean(&|k| tr.z2[k] * tr.z2[k]).sqrt();
     let z0_rms = mean(&|k| tr.z0[k] * tr.z0[k]).sqrt();
+    // Element 1's force into the foundation; C1·δ1 while lifted off.
+    let f1 = |k: usize| {
+        let s1 = tr.z1[k] - tr.z0[k];
+        if s1 > delta1 {
+            C1 * delta1
+        } else {
+            C1 * s1 + B1 * (tr.v1[k] - tr.v0[k])
+        }
+    };
     // Dissipated by the damper: the viscous force β2·ṡ2 times ṡ2 while in
     // contact (from the β2 and velocity columns, not the force column).
     let energy: f64 = idx
@@ -405,12 +414,33 @@ fn metrics_from_trace(
                 (lifted1 || lifted2) as u8 as f64
             }),
         ),
+        ("f1_rms", mean(&|k| f1(k) * f1(k)).sqrt()),
+        ("f1_peak", max(&|k| f1(k).abs())),
     ]
 }
 
+/// The metrics of the standards' filters and the force's demodulation:
+/// recomputed from the trace in tests/test_physics.py (scipy's filters) and
+/// against outside truth in rust/force_tests.rs and rust/weighting.rs.
+const FILTERED_METRICS: [&str; 9] = [
+    "force_transmissibility",
+    "transmissibility_db",
+    "v2_rms_iso10816",
+    "iso10816_zone",
+    "a2_wk_rms",
+    "a2_wd_rms",
+    "vdv",
+    "crest_factor",
+    "mtvv",
+];
+
 fn check_metrics(r: &SimResult, tr: &Trace, t_start: f64, lag_free_beta: bool, tag: &str) {
     let want = metrics_from_trace(tr, 1e-4, t_start, lag_free_beta);
-    assert_eq!(want.len(), N_METRICS, "every metric is recomputed");
+    assert_eq!(
+        want.len() + FILTERED_METRICS.len(),
+        N_METRICS,
+        "every metric is recomputed"
+    );
     for (name, w) in want {
         let got = metric(&r.metrics, name);
         // Measured: at most 2.2e-16 relative (the rms square roots; fma).
@@ -943,10 +973,12 @@ fn bouc_wen_starts_at_rest_with_the_papers_force() {
 }
 
 #[test]
-fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
-    // README / docs/dampers.md: a Bouc–Wen rate |ẋ − ẏ| beyond 1.25·v_ref
-    // stops the run as "diverged" instead of returning numbers. A 1 cm, 8 Hz
-    // base gives stroke rates of ~0.6 m/s: inside v_ref = 1, outside 0.2.
+fn bouc_wen_runs_at_any_stroke_rate() {
+    // rust/damper.rs: z is advanced by its own steps in φ, as many as each
+    // stage's Δφ needs, so no stroke rate stops a run and `damper.v_ref`
+    // (the linearisation's rate scale) sets no limit. A 1 cm, 8 Hz base
+    // gives stroke rates of ~0.6 m/s; 10 cm ~6 m/s, six times the old
+    // guard's 1.25 m/s.
     let base = plant()
         .with_opt("damper.model", "bouc-wen")
         .with_opt("controller.law", "passive")
@@ -957,11 +989,25 @@ fn bouc_wen_stroke_beyond_its_rate_scale_stops_as_diverged() {
         .with("run.t_end", 0.5);
     let ok = simulate(&base, 0, 0).unwrap();
     assert_eq!(ok.status, Status::Ok);
+    let at = METRIC_NAMES.iter().position(|n| *n == "z2_rms").unwrap();
+    let z2 = |r: &SimResult| r.metrics[at];
     for v_ref in [0.2, 0.3] {
         let r = simulate(&base.clone().with("damper.v_ref", v_ref), 0, 0).unwrap();
-        assert_eq!(r.status, Status::Diverged, "v_ref {v_ref}");
-        assert!(r.metrics.iter().all(|m| m.is_nan()));
+        assert_eq!(r.status, Status::Ok, "v_ref {v_ref}");
+        assert_eq!(z2(&r).to_bits(), z2(&ok).to_bits(), "v_ref {v_ref}");
     }
+    let fast = base.clone().with("disturbance.amplitude", 0.1);
+    let mut sc = crate::scenario::Scenario::from_params(&fast, 0).unwrap();
+    let r = sc.run(1);
+    assert_eq!(r.status, Status::Ok);
+    let tr = r.trace.unwrap();
+    let rate = tr
+        .v2
+        .iter()
+        .zip(&tr.v1)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(rate > 4.0, "peak stroke rate {rate} m/s");
 }
 
 #[test]
