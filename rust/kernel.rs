@@ -8,6 +8,7 @@
 //! operations the width-1 instance computes, so a scenario's result is the
 //! same bits whichever lane, block or chunk it ran in.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
 use rand_chacha::ChaCha8Rng;
@@ -46,22 +47,34 @@ pub struct BaseTable {
     stride: usize,
 }
 
+/// The table of a loop that reads none (`run`'s `ONE_TABLE` = false).
+static EMPTY_TABLE: BaseTable = BaseTable {
+    z: Vec::new(),
+    v: Vec::new(),
+    stride: 0,
+};
+
 /// Runs with more half-step samples than this tabulate block by block
 /// instead (memory cap: 32 MiB per table).
 pub const MAX_TABLE_SAMPLES: usize = 1 << 21;
 
 impl BaseTable {
+    /// Samples of `s`'s table (None: too long to tabulate).
+    fn len_for(s: &Scenario) -> Option<usize> {
+        let stride = 2 * s.substeps * BLOCK + 1;
+        let len = s.n_steps.div_ceil(BLOCK).saturating_mul(stride);
+        (len <= MAX_TABLE_SAMPLES).then_some(len)
+    }
+
     pub fn new(s: &Scenario) -> Option<Self> {
         let n = s.n_steps;
         let per_step = 2 * s.substeps;
         let stride = per_step * BLOCK + 1;
         let blocks = n.div_ceil(BLOCK);
-        if blocks.saturating_mul(stride) > MAX_TABLE_SAMPLES {
-            return None;
-        }
+        let len = Self::len_for(s)?;
         let h = s.dt / s.substeps as f64;
-        let mut z = vec![0.0; blocks * stride];
-        let mut v = vec![0.0; blocks * stride];
+        let mut z = vec![0.0; len];
+        let mut v = vec![0.0; len];
         for b in 0..blocks {
             let k = b * BLOCK;
             let m = per_step * BLOCK.min(n - k) + 1;
@@ -75,10 +88,6 @@ impl BaseTable {
         }
         Some(BaseTable { z, v, stride })
     }
-
-    fn bytes(&self) -> usize {
-        16 * self.z.len()
-    }
 }
 
 /// Runs' base-motion tables kept for the process, up to
@@ -89,9 +98,17 @@ impl BaseTable {
 /// are dropped first; tables of the current grid are kept and newcomers are
 /// not (a study cycles through its replicates case after case: keeping the
 /// first ones serves every later case, where evicting the oldest would serve
-/// none). The cache changes only speed: a table is the samples the loop
-/// would fill.
-type CachedTable = ((u64, usize, usize), Disturbance, Arc<BaseTable>);
+/// none). Each table is built once, by the first thread that asks for it:
+/// two workers on two cases of one replicate would otherwise both build it
+/// (a 256-component table of 5 s at dt = 2e-4 s is ~10 ms of one core). The
+/// cache changes only speed: a table is the samples the loop would fill.
+struct Slot {
+    table: OnceLock<Arc<BaseTable>>,
+    /// A thread is building (or has built) the table.
+    claimed: AtomicBool,
+}
+
+type CachedTable = ((u64, usize, usize), Disturbance, usize, Arc<Slot>);
 
 static TABLES: Mutex<Vec<CachedTable>> = Mutex::new(Vec::new());
 
@@ -106,38 +123,70 @@ fn table_cache_bytes() -> usize {
     })
 }
 
-/// The whole-run table of `s`'s base motion (built, or from the cache);
-/// None when the run is too long to tabulate.
+fn table_key(s: &Scenario) -> (u64, usize, usize) {
+    (s.dt.to_bits(), s.n_steps, s.substeps)
+}
+
+/// Whether `s`'s table can be had without waiting: built, or not being
+/// built by another thread (batch.rs runs such blocks first).
+pub fn table_ready(s: &Scenario) -> bool {
+    let key = table_key(s);
+    let cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+    cache
+        .iter()
+        .find(|(k, d, _, _)| *k == key && *d == s.disturbance)
+        .is_none_or(|(_, _, _, slot)| {
+            slot.table.get().is_some() || !slot.claimed.load(Ordering::Acquire)
+        })
+}
+
+/// The whole-run table of `s`'s base motion (built, from the cache, or
+/// waited for while another thread builds it); None when the run is too
+/// long to tabulate.
 pub fn table_for(s: &Scenario) -> Option<Arc<BaseTable>> {
-    let key = (s.dt.to_bits(), s.n_steps, s.substeps);
-    {
-        let cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((_, _, t)) = cache
+    let key = table_key(s);
+    let bytes = 16 * BaseTable::len_for(s)?;
+    let slot = {
+        let mut cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, _, _, slot)) = cache
             .iter()
-            .find(|(k, d, _)| *k == key && *d == s.disturbance)
+            .find(|(k, d, _, _)| *k == key && *d == s.disturbance)
         {
-            return Some(t.clone());
-        }
-    }
-    // Built outside the lock: another thread may build the same table at
-    // the same time; both are the same samples.
-    let table = Arc::new(BaseTable::new(s)?);
-    let mut cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
-    let cap = table_cache_bytes();
-    let mut bytes: usize = cache.iter().map(|(_, _, t)| t.bytes()).sum();
-    if bytes + table.bytes() > cap {
-        cache.retain(|(k, _, t)| {
-            let keep = *k == key;
-            if !keep {
-                bytes -= t.bytes();
+            Some(slot.clone())
+        } else {
+            let cap = table_cache_bytes();
+            let mut used: usize = cache.iter().map(|e| e.2).sum();
+            if used + bytes > cap {
+                cache.retain(|(k, _, b, _)| {
+                    let keep = *k == key;
+                    if !keep {
+                        used -= b;
+                    }
+                    keep
+                });
             }
-            keep
-        });
+            (used + bytes <= cap).then(|| {
+                let slot = Arc::new(Slot {
+                    table: OnceLock::new(),
+                    claimed: AtomicBool::new(false),
+                });
+                cache.push((key, s.disturbance.clone(), bytes, slot.clone()));
+                slot
+            })
+        }
+    };
+    // Built outside the lock; a second thread asking for the same table
+    // waits for this one rather than building it again.
+    match slot {
+        Some(slot) => {
+            slot.claimed.store(true, Ordering::Release);
+            let table = slot
+                .table
+                .get_or_init(|| Arc::new(BaseTable::new(s).expect("len_for checked the length")));
+            Some(table.clone())
+        }
+        None => BaseTable::new(s).map(Arc::new),
     }
-    if bytes + table.bytes() <= cap {
-        cache.push((key, s.disturbance.clone(), table.clone()));
-    }
-    Some(table)
 }
 
 /// Whether every scenario is a harmonic of one frequency (the unit-phasor
@@ -278,7 +327,7 @@ impl<'a, R: Real> Base<'a, R> {
 
 /// The mount at an RK4 stage: base motion and the force on m2 at t + h/2
 /// and t + h, the held command.
-struct MountStage<'a, R: Real> {
+struct MountStage<'a, R: Real, const SPRING: bool> {
     mount: &'a MountConsts<R>,
     mid: (R, R),
     end: (R, R),
@@ -287,12 +336,13 @@ struct MountStage<'a, R: Real> {
     kcmd: R,
 }
 
-impl<R: Real, const N: usize> Stage<R, N> for MountStage<'_, R> {
+impl<R: Real, const N: usize, const SPRING: bool> Stage<R, N> for MountStage<'_, R, SPRING> {
     #[inline(always)]
     fn eval(&self, x: &[R; N], end: bool, dx: &mut [R; N]) {
         let (z0, v0) = if end { self.end } else { self.mid };
         let force = self.force.map(|(m, e)| if end { e } else { m });
-        self.mount.eval(x, z0, v0, self.cmd, self.kcmd, force, dx);
+        self.mount
+            .eval_in::<N, SPRING>(x, z0, v0, self.cmd, self.kcmd, force, dx);
     }
 }
 
@@ -444,9 +494,12 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
 /// delay, `N` live state components; missing lanes repeat the last
 /// scenario, their results dropped); `tables`: whole-run base-motion
 /// tables, one for every lane or one per scenario of `block` (None: filled
-/// block by block); `trace`: record lane 0 every so many steps.
+/// block by block); `trace`: record lane 0 every so many steps. `ONE_TABLE`:
+/// `tables` is one table for every lane (the commonest block, common random
+/// numbers), compiled apart so its loop reads the table directly; `SPRING`
+/// = false: no lane has an MR spring (its code path compiled out).
 #[inline(always)]
-pub fn run<R: Real, const N: usize>(
+pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
     mut trace: Option<(&mut Trace, usize)>,
@@ -462,6 +515,10 @@ pub fn run<R: Real, const N: usize>(
     let per_step = 2 * subs;
     let period = s0.controller.sample_period();
     let mount = MountConsts::<R>::gather(|l| &lane(l).mount);
+    assert!(
+        SPRING || mount.spring.is_none(),
+        "SPRING = false with an MR spring"
+    );
     let law = LawConsts::<R>::gather(|l| &lane(l).controller, period);
     let bouc_wen = matches!(mount.damper.kind, DamperKind::BoucWen(_));
     let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
@@ -473,6 +530,25 @@ pub fn run<R: Real, const N: usize>(
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
     let noisy = sensors.iter().any(|s| s.0 > 0.0);
     let mut base = Base::<R>::new(lane, tables, per_step * BLOCK + 1);
+    let one: &BaseTable = match tables {
+        Some([t]) if ONE_TABLE => t,
+        _ => {
+            assert!(!ONE_TABLE, "ONE_TABLE needs exactly one table");
+            &EMPTY_TABLE
+        }
+    };
+    let mut one_at = 0usize;
+    // (z0, ż0) at half-step sample j of the current block.
+    macro_rules! base_at {
+        ($j:expr) => {
+            if ONE_TABLE {
+                let i = one_at + $j;
+                (R::splat(one.z[i]), R::splat(one.v[i]))
+            } else {
+                base.at($j)
+            }
+        };
+    }
 
     let zero = R::splat(0.0);
     let mut x: [R; N] = std::array::from_fn(|i| R::from_fn(|l| lane(l).x0[i]));
@@ -493,6 +569,7 @@ pub fn run<R: Real, const N: usize>(
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
+    let mut any_diverged = false;
     let mut block_start = 0usize;
 
     for k in 0..=n {
@@ -502,18 +579,22 @@ pub fn run<R: Real, const N: usize>(
         if k % BLOCK == 0 && k < n {
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
-            base.refill(k, k as f64 * dt, 0.5 * h, m);
+            if ONE_TABLE {
+                one_at = (k / BLOCK) * one.stride;
+            } else {
+                base.refill(k, k as f64 * dt, 0.5 * h, m);
+            }
             if let Some(fs) = forces.as_mut() {
                 fs.refill(lane, k as f64 * dt, 0.5 * h, m);
             }
         }
         let j = per_step * (k - block_start);
-        let (z0, v0) = base.at(j);
+        let (z0, v0) = base_at!(j);
         let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
         // What the sensors see: the state, and m2's acceleration under the
         // command still held when the law reads it.
         let (a2, f) = if needs_a2 {
-            let o = mount.eval(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
+            let o = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
             (o.a2, o.damper_force)
         } else {
             (zero, zero)
@@ -551,7 +632,7 @@ pub fn run<R: Real, const N: usize>(
                 }
             }
             cmd = law.sample(&mut pid, &seen, noise, noise_v1);
-            if let Some(sp) = &mount.spring {
+            if let (true, Some(sp)) = (SPRING, &mount.spring) {
                 // The tachometer: each lane's excitation frequency now.
                 let f_exc = if sp.any_tuned {
                     let t = k as f64 * dt;
@@ -584,7 +665,7 @@ pub fn run<R: Real, const N: usize>(
                 x[BW_PHI] = zero;
             }
         }
-        let out = mount.eval(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
+        let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
         deferred.push(
             out.a2,
             x[V2],
@@ -628,13 +709,13 @@ pub fn run<R: Real, const N: usize>(
         for s in 0..subs {
             let jj = j + 2 * s;
             if s > 0 {
-                let (zs, vs) = base.at(jj);
-                mount.eval(&x, zs, vs, cmd, kcmd, force_at(jj), &mut k1);
+                let (zs, vs) = base_at!(jj);
+                mount.eval_in::<N, SPRING>(&x, zs, vs, cmd, kcmd, force_at(jj), &mut k1);
             }
-            let (zm, vm) = base.at(jj + 1);
-            let (ze, ve) = base.at(jj + 2);
+            let (zm, vm) = base_at!(jj + 1);
+            let (ze, ve) = base_at!(jj + 2);
             let k1s = k1;
-            let stage = MountStage {
+            let stage = MountStage::<R, SPRING> {
                 mount: &mount,
                 mid: (zm, vm),
                 end: (ze, ve),
@@ -646,18 +727,25 @@ pub fn run<R: Real, const N: usize>(
             let s2 = x[Z2] - x[Z1];
             mount.damper.end_substep(&mut x, s2);
         }
+        // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
+        // separate finiteness test.
         let limit = R::splat(DIVERGENCE_LIMIT);
         let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
-        for xi in &x {
+        ok = ok & x[V1].is_finite() & x[V2].is_finite();
+        for xi in &x[LAG..] {
             ok = ok & xi.is_finite();
         }
-        let first = !ok & diverged_step.eq(zero);
-        diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
-        if R::WIDTH == 1 {
-            if !R::all(ok) {
+        // One test per step while every lane is fine (the common case); the
+        // step of the first failure is then recorded lane by lane.
+        if !R::all(ok) {
+            let first = !ok & diverged_step.eq(zero);
+            diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
+            if R::WIDTH == 1 {
                 break;
             }
-        } else if (k + 1) % BLOCK == 0 && R::all(diverged_step.gt(zero)) {
+            any_diverged = true;
+        }
+        if R::WIDTH > 1 && any_diverged && (k + 1) % BLOCK == 0 && R::all(diverged_step.gt(zero)) {
             break;
         }
     }
