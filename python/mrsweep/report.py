@@ -738,7 +738,13 @@ def _distributions(
         if not data:
             continue
         fig, ax = plt.subplots(figsize=(8, 0.45 * len(data) + 1.5), constrained_layout=True)
-        ax.boxplot(data, **_boxplot_horizontal(), whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
+        ax.boxplot(
+            data,
+            **_boxplot_horizontal(),
+            whis=(5, 95),
+            showfliers=True,
+            flierprops={"markersize": 2},
+        )
         _draw_confidence(
             ax,
             [c for c in rows if c["name"] + ("*" if c["idealised"] else "") in labels],
