@@ -394,12 +394,21 @@ class Manifest:
                 raise
             # A full disk: the temporary copy found no room, but the manifest's
             # own blocks are there; rewriting it in place is what lets a failed
-            # run say so (and why).
-            text = json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
+            # run say so (and why). Compact, so it fits in those blocks even
+            # when the error makes it longer than the indented copy it
+            # replaces; a short write is an error, never a truncated manifest.
+            data = (
+                json.dumps(_jsonable(self.data), separators=(",", ":"), allow_nan=False) + "\n"
+            ).encode("utf-8")
             fd = os.open(path, os.O_WRONLY)
             try:
-                os.pwrite(fd, text.encode("utf-8"), 0)
-                os.ftruncate(fd, len(text.encode("utf-8")))
+                done = 0
+                while done < len(data):
+                    n = os.pwrite(fd, data[done:], done)
+                    if n <= 0:
+                        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+                    done += n
+                os.ftruncate(fd, len(data))
                 os.fsync(fd)
             finally:
                 os.close(fd)
