@@ -1250,20 +1250,8 @@ mod tests {
 
     #[test]
     fn semi_active_forces_are_dissipative() {
-        let laws = [
-            "passive",
-            "skyhook",
-            "groundhook",
-            "hybrid",
-            "max-energy",
-            "add",
-            "pdd",
-            "sh-add",
-            "clipped-optimal",
-            "lyapunov",
-            "modulated-friction",
-        ];
-        for law in laws {
+        // Every law but the PID (whose command may ask for any force).
+        for law in crate::schema::LAWS.iter().copied().filter(|&l| l != "pid") {
             for variant in ["continuous", "on-off"] {
                 let mut p = plant(law, variant);
                 if law == "clipped-optimal" {

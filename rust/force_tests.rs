@@ -6,7 +6,9 @@
 use std::f64::consts::{PI, SQRT_2, TAU};
 
 use crate::force::Force;
-use crate::metrics::{Accumulator, MetricSettings, Point, StandardsPoint, METRIC_NAMES, N_METRICS};
+use crate::metrics::{
+    Accumulator, MetricSettings, Point, StandardsPoint, METRIC_NAMES, N_METRICS, STANDARDS_METRICS,
+};
 use crate::params::Params;
 use crate::scenario::simulate;
 use crate::weighting::Weighted;
@@ -275,17 +277,8 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
 fn standards_off_leaves_the_other_metrics_bit_for_bit() {
     let on = simulate(&shaken(10.0), 0, 0).unwrap();
     let off = simulate(&shaken(10.0).with_opt("metrics.standards", "off"), 0, 0).unwrap();
-    let filtered = [
-        "v2_rms_iso10816",
-        "iso10816_zone",
-        "a2_wk_rms",
-        "a2_wd_rms",
-        "vdv",
-        "crest_factor",
-        "mtvv",
-    ];
     for (j, name) in METRIC_NAMES.iter().enumerate() {
-        if filtered.contains(name) {
+        if STANDARDS_METRICS.contains(name) {
             assert!(
                 on.metrics[j].is_finite() && off.metrics[j].is_nan(),
                 "{name}"

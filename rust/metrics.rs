@@ -62,6 +62,17 @@ pub const METRIC_NAMES: [&str; 25] = [
     "mtvv",
 ];
 
+/// The metrics of the standards' filters: NaN with `metrics.standards = "off"`.
+pub const STANDARDS_METRICS: [&str; 7] = [
+    "v2_rms_iso10816",
+    "iso10816_zone",
+    "a2_wk_rms",
+    "a2_wd_rms",
+    "vdv",
+    "crest_factor",
+    "mtvv",
+];
+
 /// Units of each metric, for the Arrow field metadata.
 pub const METRIC_UNITS: [&str; 25] = [
     "m", "m", "m*s", "m/s", "m/s^2", "m/s^2", "m", "m", "1", "N", "J", "command", "1", "1", "N",

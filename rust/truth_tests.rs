@@ -10,7 +10,7 @@
 //! regression of 10× fails.
 
 use crate::batch::run_batch;
-use crate::metrics::{Status, METRIC_NAMES, N_METRICS};
+use crate::metrics::{Status, METRIC_NAMES, N_METRICS, STANDARDS_METRICS};
 use crate::params::Params;
 use crate::scenario::{simulate, SimResult, Trace};
 
@@ -422,22 +422,15 @@ fn metrics_from_trace(
 /// The metrics of the standards' filters and the force's demodulation:
 /// recomputed from the trace in tests/test_physics.py (scipy's filters) and
 /// against outside truth in rust/force_tests.rs and rust/weighting.rs.
-const FILTERED_METRICS: [&str; 9] = [
-    "force_transmissibility",
-    "transmissibility_db",
-    "v2_rms_iso10816",
-    "iso10816_zone",
-    "a2_wk_rms",
-    "a2_wd_rms",
-    "vdv",
-    "crest_factor",
-    "mtvv",
-];
+fn filtered_metrics() -> Vec<&'static str> {
+    let demodulated = ["force_transmissibility", "transmissibility_db"];
+    demodulated.into_iter().chain(STANDARDS_METRICS).collect()
+}
 
 fn check_metrics(r: &SimResult, tr: &Trace, t_start: f64, lag_free_beta: bool, tag: &str) {
     let want = metrics_from_trace(tr, 1e-4, t_start, lag_free_beta);
     assert_eq!(
-        want.len() + FILTERED_METRICS.len(),
+        want.len() + filtered_metrics().len(),
         N_METRICS,
         "every metric is recomputed"
     );
