@@ -92,6 +92,23 @@
 //! half-steps with the default 256 components; one sin_cos per sample costs
 //! ~15 ns). The other kinds `fill` by the same arithmetic as `eval`
 //! (bit-identical), the recorded kind walking its intervals in order.
+//!
+//! Band-limited noise, whose many components lie far below the sampling
+//! rate, is summed only at every D-th sample (the nodes, by the same
+//! modulus-preserving recurrence, re-anchored every 32 nodes) and the samples
+//! between are interpolated from the nodes' z, ż and z̈ by the Hermite
+//! polynomial of the 8 nearest nodes (degree 15), then corrected to the
+//! rounded float time as above. D = 16, 8, 4 or 2 is the largest with
+//! ω_max·D·step ≤ 0.45; the interpolation's truncation is then at most
+//! (ω_max·H)^16·(43.07)²/16! ≤ 2.5e-16 of Σ a_i, below the rounding bound of
+//! summing the components directly. Otherwise D = 1: every sample is a node.
+//! Measured against a double-double direct sum (`disturbance_tests.rs`,
+//! `band_noise_fill_is_as_accurate_as_direct_summation`): 0.6-1.3e-15 of the
+//! peak, as f64 direct summation (0.7-1.4e-15) and the per-sample recurrence
+//! (0.7-2.8e-15). The cost per sample no longer grows with the component
+//! count: ≈ 0.05 ms per 2,049-sample block of the study's 256-component
+//! 0.5-40 Hz band at step 1e-4 s (D = 16), against ≈ 0.22 ms before (one
+//! core, AVX-512, by CPU time).
 
 // `!(a > b)` and friends are deliberate here: they are also true for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -534,9 +551,8 @@ impl Disturbance {
                     (*zk, *vk) = c.apply(*zk, *vk);
                 }
             }
-            Disturbance::MultiHarmonic(tones) | Disturbance::BandLimitedNoise { tones, .. } => {
-                fill_tones(tones, t0, step, z, v)
-            }
+            Disturbance::MultiHarmonic(tones) => fill_tones(tones, t0, step, z, v),
+            Disturbance::BandLimitedNoise { tones, .. } => fill_band(tones, t0, step, z, v),
             Disturbance::Recorded(rec) => rec.fill(t0, step, z, v),
             _ => {
                 for (k, (zk, vk)) in z.iter_mut().zip(v.iter_mut()).enumerate() {
@@ -749,6 +765,276 @@ fn fill_tones_in<const L: usize>(tones: &[Tone], t0: f64, step: f64, z: &mut [f6
             j += 1;
         }
     }
+}
+
+// ------------------------------------------------------------ band-limited noise
+
+/// Node spacing rule of [`fill_band`]: ω_max·H ≤ this (H = D·step).
+const BAND_NODE_RULE: f64 = 0.45;
+/// Intervals between exact re-anchorings of the node recurrence (at most,
+/// for D > 1).
+const BAND_SEGMENT: usize = 32;
+/// Nodes of the Hermite stencil of an interval [0, 1].
+const STENCIL: usize = 8;
+/// Their offsets: −3..=4.
+const BAND_STENCIL: [f64; STENCIL] = [-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0];
+
+/// Band-limited noise (many components, a band far below the sampling
+/// rate): the sums are taken exactly only at every D-th sample (the nodes)
+/// and the samples between are Hermite-interpolated from the nodes' value
+/// and derivative, so the cost per sample no longer grows with the number
+/// of components (see the module doc). D = 16, 8, 4, 2 or 1: the largest
+/// with ω_max·D·step ≤ 0.45 (D = 1 sums at every sample, no interpolation).
+#[inline(always)]
+fn fill_band(tones: &[Tone], t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
+    let n = z.len().min(v.len());
+    let (z, v) = (&mut z[..n], &mut v[..n]);
+    let w_max = tones.iter().map(|t| t.omega.abs()).fold(0.0, f64::max);
+    let wh = w_max * step.abs(); // NaN (bad times) picks D = 1 below
+    if 16.0 * wh <= BAND_NODE_RULE {
+        fill_band_in::<16>(tones, t0, step, z, v)
+    } else if 8.0 * wh <= BAND_NODE_RULE {
+        fill_band_in::<8>(tones, t0, step, z, v)
+    } else if 4.0 * wh <= BAND_NODE_RULE {
+        fill_band_in::<4>(tones, t0, step, z, v)
+    } else if 2.0 * wh <= BAND_NODE_RULE {
+        fill_band_in::<2>(tones, t0, step, z, v)
+    } else {
+        fill_band_in::<1>(tones, t0, step, z, v)
+    }
+}
+
+/// Eight components of the node recurrence side by side; the phasor is
+/// scaled by the amplitude: z = Σ im, ż = Σ ω·re, −z̈ = Σ ω²·im.
+#[derive(Clone, Copy)]
+struct BandPack {
+    w: [f64; LANES],
+    w2: [f64; LANES],
+    /// ε = 1 − cos θ and σ = sin θ of the per-node rotation θ = ω·H.
+    eps: [f64; LANES],
+    sig: [f64; LANES],
+    re: [f64; LANES],
+    im: [f64; LANES],
+}
+
+/// (z, ż, −z̈) at S consecutive nodes, advancing every phasor by S nodes.
+#[inline(always)]
+fn band_nodes<const S: usize>(packs: &mut [BandPack]) -> [[f64; 3]; S] {
+    let mut sz = [[0.0; LANES]; S];
+    let mut sv = [[0.0; LANES]; S];
+    let mut sa = [[0.0; LANES]; S];
+    for p in packs.iter_mut() {
+        let (mut re, mut im) = (p.re, p.im);
+        for s in 0..S {
+            for l in 0..LANES {
+                sz[s][l] += im[l];
+                sv[s][l] = p.w[l].mul_add(re[l], sv[s][l]);
+                sa[s][l] = p.w2[l].mul_add(im[l], sa[s][l]);
+                // × (1 − ε + i·σ), as in `advance`: the modulus stays 1.
+                let dr = p.eps[l].mul_add(re[l], p.sig[l] * im[l]);
+                let di = p.sig[l].mul_add(re[l], -(p.eps[l] * im[l]));
+                re[l] -= dr;
+                im[l] += di;
+            }
+        }
+        p.re = re;
+        p.im = im;
+    }
+    let mut out = [[0.0; 3]; S];
+    for s in 0..S {
+        out[s] = [sz[s].iter().sum(), sv[s].iter().sum(), sa[s].iter().sum()];
+    }
+    out
+}
+
+/// Hermite weights (value, derivative·H) of the eight stencil nodes at the D
+/// points x = r/D, r = 0..D, of the central interval: p(x) = Σ_s h_s(x)·f_s
+/// + g_s(x)·f'_s with h_s = (1 − 2(x − x_s)·l_s'(x_s))·l_s², g_s =
+/// (x − x_s)·l_s², l_s the Lagrange basis (also returned: l_s(x)).
+#[allow(clippy::type_complexity)]
+fn hermite_weights<const D: usize>() -> (
+    [[f64; D]; STENCIL],
+    [[f64; D]; STENCIL],
+    [[f64; D]; STENCIL],
+) {
+    let mut h = [[0.0; D]; STENCIL];
+    let mut g = [[0.0; D]; STENCIL];
+    let mut lagrange = [[0.0; D]; STENCIL];
+    for (s, &xs) in BAND_STENCIL.iter().enumerate() {
+        let mut dl = 0.0;
+        for (k, &xk) in BAND_STENCIL.iter().enumerate() {
+            if k != s {
+                dl += 1.0 / (xs - xk);
+            }
+        }
+        for r in 0..D {
+            let x = r as f64 / D as f64;
+            let mut l = 1.0;
+            for (k, &xk) in BAND_STENCIL.iter().enumerate() {
+                if k != s {
+                    l *= (x - xk) / (xs - xk);
+                }
+            }
+            h[s][r] = (1.0 - 2.0 * (x - xs) * dl) * l * l;
+            g[s][r] = (x - xs) * l * l;
+            lagrange[s][r] = l;
+        }
+    }
+    (h, g, lagrange)
+}
+
+#[inline(always)]
+fn fill_band_in<const D: usize>(tones: &[Tone], t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
+    let n = z.len();
+    if n == 0 {
+        return;
+    }
+    const S: usize = 2;
+    let h = D as f64 * step; // exact: D is a power of two
+    let mut packs = vec![
+        BandPack {
+            w: [0.0; LANES],
+            w2: [0.0; LANES],
+            eps: [0.0; LANES],
+            sig: [0.0; LANES],
+            re: [0.0; LANES],
+            im: [0.0; LANES],
+        };
+        tones.len().div_ceil(LANES)
+    ];
+    for (i, tone) in tones.iter().enumerate() {
+        let (p, l) = (&mut packs[i / LANES], i % LANES);
+        let w = tone.omega;
+        p.w[l] = w;
+        p.w2[l] = w * w;
+        // ε = 1 − cos θ = sin²θ / (1 + cos θ), without cancellation.
+        let (sin, cos) = cycles_to_angle(tone.freq_hz, h, 0.0).sin_cos();
+        p.eps[l] = sin * sin / (1.0 + cos);
+        p.sig[l] = sin;
+    }
+    let (wh, wg, wl) = hermite_weights::<D>();
+    // Nodes before and after the intervals for the stencil (none at D = 1).
+    let (before, after) = if D > 1 { (3, 4) } else { (0, 0) };
+    // step = hi + lo with hi on 26 bits, so j·hi is exact for j < 2^27.
+    let split = 134_217_729.0 * step; // 2^27 + 1
+    let step_hi = if split.is_finite() {
+        split - (split - step)
+    } else {
+        step
+    };
+    let step_lo = step - step_hi;
+    let intervals = n.div_ceil(D);
+    // Short segments at D > 1: a node rotation θ = ω·H of up to 0.45 rad
+    // rounds to a factor whose modulus and angle are off by ~1e-17, and that
+    // error compounds node after node (measured: 2.7e-15 of the peak after
+    // ~130 nodes, 1.1e-15 with 32); at D = 1 θ is small and 256 is as before.
+    let segment = if D == 1 { ANCHOR_EVERY } else { BAND_SEGMENT };
+    let segments = intervals.div_ceil(segment);
+    let per = intervals.div_ceil(segments);
+    let cap = per + before + after;
+    // Node columns: z, H·ż; ż, H·z̈ (value, derivative·H pairs); −z̈.
+    let mut cols = [(); 5].map(|_| vec![0.0f64; cap]);
+    let mut offsets = [0.0; D];
+    for (r, o) in offsets.iter_mut().enumerate() {
+        *o = r as f64;
+    }
+    for seg in 0..segments {
+        let (q0, q1) = (seg * per, ((seg + 1) * per).min(intervals));
+        // The anchor: node 0 of this segment, `before` nodes ahead of q0.
+        let ka = (q0 * D) as f64 - (before * D) as f64;
+        let ta = t0 + ka * step;
+        for (i, tone) in tones.iter().enumerate() {
+            let (s, c) = tone.angle(ta).sin_cos();
+            let (p, l) = (&mut packs[i / LANES], i % LANES);
+            p.re[l] = tone.amplitude * c;
+            p.im[l] = tone.amplitude * s;
+        }
+        let count = q1 - q0 + before + after;
+        let mut m = 0;
+        while m < count {
+            let nodes: &[[f64; 3]] = if m + S <= count {
+                &band_nodes::<S>(&mut packs)
+            } else {
+                &band_nodes::<1>(&mut packs)
+            };
+            for &[zs, vs, a2] in nodes {
+                cols[0][m] = zs;
+                cols[1][m] = h * vs;
+                cols[2][m] = vs;
+                cols[3][m] = -(h * a2);
+                cols[4][m] = a2;
+                m += 1;
+            }
+        }
+        for q in q0..q1 {
+            let mq = q - q0; // the stencil's first node (the node itself at D = 1)
+            let (zi, vi, ai) = if D == 1 {
+                ([cols[0][mq]; D], [cols[2][mq]; D], [cols[4][mq]; D])
+            } else {
+                let at = |c: usize| &cols[c][mq..mq + STENCIL];
+                (
+                    band_interval(&wh, &wg, at(0), at(1)),
+                    band_interval(&wh, &wg, at(2), at(3)),
+                    // z̈ only scales the tiny time correction: values suffice.
+                    band_lagrange(&wl, at(4)),
+                )
+            };
+            // The nodes sit at ta + j·step exactly; eval sees the rounded
+            // tk, δ = tk − (ta + j·step) away: correct by the first Taylor term.
+            let k0 = q * D;
+            let kf = k0 as f64;
+            let jf = (k0 + before * D - q0 * D) as f64;
+            let sample = |r: usize| {
+                let tk = t0 + (kf + offsets[r]) * step;
+                let j = jf + offsets[r];
+                let delta = ((tk - ta) - j * step_hi) - j * step_lo;
+                (delta * vi[r] + zi[r], -(delta * ai[r]) + vi[r])
+            };
+            if k0 + D <= n {
+                let zo = &mut z[k0..k0 + D];
+                let vo = &mut v[k0..k0 + D];
+                for r in 0..D {
+                    (zo[r], vo[r]) = sample(r);
+                }
+            } else {
+                for r in 0..n - k0 {
+                    (z[k0 + r], v[k0 + r]) = sample(r);
+                }
+            }
+        }
+    }
+}
+
+/// The D samples of one interval from its stencil nodes' values alone.
+#[inline(always)]
+fn band_lagrange<const D: usize>(wl: &[[f64; D]; STENCIL], f: &[f64]) -> [f64; D] {
+    let mut out = [0.0; D];
+    for s in 0..STENCIL {
+        let a = f[s];
+        for r in 0..D {
+            out[r] = wl[s][r].mul_add(a, out[r]);
+        }
+    }
+    out
+}
+
+/// The D samples of one interval from its stencil nodes' values `f` and
+/// derivatives·H `d`.
+#[inline(always)]
+fn band_interval<const D: usize>(
+    wh: &[[f64; D]; STENCIL],
+    wg: &[[f64; D]; STENCIL],
+    f: &[f64],
+    d: &[f64],
+) -> [f64; D] {
+    let mut out = [0.0; D];
+    for s in 0..STENCIL {
+        let (a, b) = (f[s], d[s]);
+        for r in 0..D {
+            out[r] = wh[s][r].mul_add(a, wg[s][r].mul_add(b, out[r]));
+        }
+    }
+    out
 }
 
 // ------------------------------------------------------------ cubic Hermite

@@ -1056,3 +1056,137 @@ fn unknown_kind_lists_the_kinds() {
     }
     assert!(text.contains("white-noise"));
 }
+
+// ------------------------------------------------------------ band-limited noise against a truth
+
+/// a + b as a double-double (Knuth's two-sum).
+fn two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    let bb = s - a;
+    (s, (a - (s - bb)) + (b - bb))
+}
+
+/// (z, ż) of `tones` at t summed directly in double-double, each phase
+/// 2π(f·t + φ/2π) carried to ~1e-30 cycles before one libm sin/cos and a
+/// first-order correction: no recurrence and no interpolation, so an
+/// independent check of `fill` (error ≈ libm's half ulp per component).
+fn band_truth(tones: &[Tone], t: f64) -> (f64, f64) {
+    const TAU_LO: f64 = 2.449_293_598_294_706_4e-16; // 2π − TAU
+    let (mut z, mut zl, mut v, mut vl) = (0.0, 0.0, 0.0, 0.0);
+    for tone in tones {
+        let f = tone.freq_hz;
+        let p = f * t;
+        let e = f.mul_add(t, -p); // f·t = p + e exactly
+        let (c, cl) = two_sum(p - p.round(), tone.phase_cycles);
+        let (c, cl) = two_sum(c, cl + e);
+        let (c, cl) = two_sum(c - c.round(), cl);
+        let a = TAU * c;
+        let al = TAU.mul_add(c, -a) + TAU * cl + TAU_LO * c;
+        let (s, co) = a.sin_cos();
+        let (sin, cos) = (s + co * al, co - s * al);
+        let amp = tone.amplitude;
+        let (z1, z2) = two_sum(z, amp * sin);
+        (z, zl) = (z1, zl + z2 + amp.mul_add(sin, -(amp * sin)));
+        let av = amp * tone.omega;
+        let (v1, v2) = two_sum(v, av * cos);
+        (v, vl) = (v1, vl + v2 + av.mul_add(cos, -(av * cos)));
+    }
+    (z + zl, v + vl)
+}
+
+/// Largest |fill − truth| of z and ż over `blocks` fills of `m` samples
+/// (block b from t0 + b·(m − 1)·step, the simulator's layout), relative to
+/// the largest |z| and |ż|; `filler` is the tabulation under test.
+fn band_error(
+    tones: &[Tone],
+    t0: f64,
+    step: f64,
+    m: usize,
+    blocks: usize,
+    filler: fn(&[Tone], f64, f64, &mut [f64], &mut [f64]),
+) -> (f64, f64) {
+    let (mut ez, mut ev, mut sz, mut sv) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut z = vec![0.0; m];
+    let mut v = vec![0.0; m];
+    for b in 0..blocks {
+        let tb = t0 + (b * (m - 1)) as f64 * step;
+        filler(tones, tb, step, &mut z, &mut v);
+        for k in 0..m {
+            let (zt, vt) = band_truth(tones, tb + k as f64 * step);
+            ez = ez.max((z[k] - zt).abs());
+            ev = ev.max((v[k] - vt).abs());
+            sz = sz.max(zt.abs());
+            sv = sv.max(vt.abs());
+        }
+    }
+    (ez / sz, ev / sv)
+}
+
+fn eval_tones(tones: &[Tone], t0: f64, step: f64, z: &mut [f64], v: &mut [f64]) {
+    let d = Disturbance::MultiHarmonic(tones.to_vec());
+    for k in 0..z.len() {
+        (z[k], v[k]) = d.eval(t0 + k as f64 * step);
+    }
+}
+
+fn tones_of(d: &Disturbance) -> Vec<Tone> {
+    match d {
+        Disturbance::BandLimitedNoise { tones, .. } => tones.clone(),
+        _ => panic!("not band-limited noise"),
+    }
+}
+
+#[test]
+fn band_noise_fill_is_as_accurate_as_direct_summation() {
+    // The study's band (0.5-40 Hz, 256 components) on its grid (half-steps
+    // of dt = 2e-4 s, 2049 samples a block): node spacing D = 16.
+    let p = band()
+        .with("disturbance.rms", 3e-4)
+        .with("disturbance.f_lo", 0.5)
+        .with("disturbance.f_hi", 40.0);
+    // (band, t0, step, blocks, D): the study's D = 16 at the start and late
+    // in a long run, at the spacing rule's limit (ω_max·H up to 0.45), and
+    // D = 8, 4, 2 and 1 (summed at every sample) by the band's top.
+    let cases = [
+        (p.clone(), 0.0, 1e-4, 6, 16),
+        (p.clone(), 3600.0, 1e-4, 2, 16),
+        (p.clone().with("disturbance.f_hi", 44.7), 0.1, 1e-4, 2, 16),
+        (p.clone().with("disturbance.f_hi", 60.0), 0.1, 1e-4, 2, 8),
+        (p.clone().with("disturbance.f_hi", 120.0), 0.1, 1e-4, 2, 4),
+        (p.clone().with("disturbance.f_hi", 250.0), 0.1, 1e-4, 2, 2),
+        (
+            p.clone().with("disturbance.f_hi", 2000.0),
+            3600.0,
+            5e-5,
+            2,
+            1,
+        ),
+    ];
+    for (params, t0, step, blocks, d) in cases {
+        let tones = tones_of(&build(&params));
+        let wh = tones.iter().map(|t| t.omega).fold(0.0, f64::max) * step;
+        let spacing = [16, 8, 4, 2]
+            .into_iter()
+            .find(|&d| d as f64 * wh <= BAND_NODE_RULE)
+            .unwrap_or(1);
+        assert_eq!(spacing, d, "node spacing");
+        let new = band_error(&tones, t0, step, 2049, blocks, fill_band);
+        let old = band_error(&tones, t0, step, 2049, blocks, fill_tones);
+        let direct = band_error(&tones, t0, step, 2049, blocks, eval_tones);
+        println!(
+            "D={d} t0={t0}: fill {:.2e} {:.2e}  recurrence {:.2e} {:.2e}  eval {:.2e} {:.2e}",
+            new.0, new.1, old.0, old.1, direct.0, direct.1
+        );
+        // Measured (z, ż, relative to the peak): fill 0.6-1.3e-15 at D > 1
+        // and 6.5e-15, 8e-15 at D = 1 (t = 3600 s, 2 kHz); the per-sample
+        // recurrence it replaces 0.7-2.8e-15 and 7.7e-15, 1.1e-14; direct
+        // f64 summation (eval) 0.7-1.4e-15. So: within 1.5x of the better
+        // of the two, and at most 3e-15 (D > 1) or 2e-14 (D = 1).
+        let bound = if d > 1 { 3e-15 } else { 2e-14 };
+        assert!(new.0 <= bound && new.1 <= bound, "D={d} t0={t0}: {new:?}");
+        assert!(
+            new.0 <= 1.5 * old.0.max(direct.0) && new.1 <= 1.5 * old.1.max(direct.1),
+            "D={d} t0={t0}: fill {new:?}, recurrence {old:?}, eval {direct:?}"
+        );
+    }
+}
