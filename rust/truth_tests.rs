@@ -635,9 +635,11 @@ fn pinned_random_streams() {
         .with("disturbance.f_hi", 50.0)
         .with("run.t_end", 0.001);
     let (_, tr) = run(&band, seed);
+    // Re-recorded for issue 9's interpolated band-limited-noise tables (the
+    // same draws; the sums moved by 3 and 2 ulps: 0x…cb82, 0x…243f before).
     assert_eq!(
         [tr.z0[0].to_bits(), tr.z0[10].to_bits()],
-        [0xbf17_a344_a3e8_cb82, 0xbf1e_065f_8c71_243f],
+        [0xbf17_a344_a3e8_cb7f, 0xbf1e_065f_8c71_2441],
         "band-limited noise"
     );
     let knots = plant()
