@@ -692,7 +692,8 @@ def _write_traces(cfg: Config, root: Path, manifest: Manifest) -> None:
     import numpy as np
     import pyarrow as pa
 
-    from mrsweep.simulation import TRACE_UNITS, simulate
+    from mrsweep.output import _numeric
+    from mrsweep.simulation import TRACE_UNITS, _simulate_raw
 
     (root / TRACES).mkdir(exist_ok=True)
     for k in cfg.record_scenarios:
@@ -700,18 +701,16 @@ def _write_traces(cfg: Config, root: Path, manifest: Manifest) -> None:
         if path.exists() and trace_ok(path):
             continue
         check_trace(cfg.scenario(k).params, cfg.record_every, "run.record.every")
-        res = simulate(cfg, k, every=cfg.record_every)
-        frame = res.trace
-        n = len(frame)
+        _, _, trace = _simulate_raw(cfg, k, cfg.record_every)
+        n = len(next(iter(trace.values()))) if trace else 0
         fields = [pa.field("scenario_id", pa.int64(), nullable=False, metadata={b"unit": b""})]
-        arrays = [pa.array(np.full(n, k, dtype=np.int64))]
-        for col in frame.columns:
-            values = np.asarray(frame[col].to_numpy(), dtype=np.float64)
+        arrays = [_numeric(np.full(n, k, dtype=np.int64), np.int64, pa.int64())]
+        for col, column in trace.items():
             unit = TRACE_UNITS.get(str(col), "")
             fields.append(
                 pa.field(str(col), pa.float64(), nullable=False, metadata={b"unit": unit.encode()})
             )
-            arrays.append(pa.array(values))
+            arrays.append(_numeric(column, np.float64, pa.float64()))
         schema = pa.schema(fields, metadata={b"mrsweep.config_hash": cfg.hash.encode()})
         digest = write_parquet_atomic(pa.Table.from_arrays(arrays, schema=schema), path)
         manifest.data.setdefault("traces", {})[path.name] = digest

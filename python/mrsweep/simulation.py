@@ -73,6 +73,26 @@ def simulate(
     ``every`` decimates the trace (every k-th integration step, t = 0 included);
     ``every=0`` skips the trace.
     """
+    sc, metrics, trace = _simulate_raw(config, scenario, every)
+    import pandas as pd
+
+    frame = pd.DataFrame(trace)
+    frame.attrs["units"] = dict(TRACE_UNITS)
+    return SimulationResult(
+        scenario=int(scenario),
+        case=sc.case.name,
+        metrics=dict(metrics),
+        trace=frame,
+        params=dict(sc.params),
+        options=dict(sc.options),
+    )
+
+
+def _simulate_raw(
+    config: Config | dict | str | Path, scenario: int, every: int
+) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """(scenario, metrics, trace columns) of :func:`simulate`, without pandas
+    (the sweep's trace files need none: importing it is ~0.3-0.5 s)."""
     import numpy as np
 
     cfg = load_config(config)
@@ -93,18 +113,9 @@ def simulate(
     metrics, trace = interruptible(
         _core.simulate, sc.options, params, int(sc.seed), every, sc.arrays or None
     )
-    import pandas as pd
-
-    frame = pd.DataFrame(trace if trace is not None else {c: [] for c in TRACE_UNITS})
-    frame.attrs["units"] = dict(TRACE_UNITS)
-    return SimulationResult(
-        scenario=scenario,
-        case=sc.case.name,
-        metrics=dict(metrics),
-        trace=frame,
-        params=dict(sc.params),
-        options=dict(sc.options),
-    )
+    if trace is None:
+        trace = {c: np.zeros(0) for c in TRACE_UNITS}
+    return sc, metrics, trace
 
 
 def write_trace(frame: pd.DataFrame, path: Path) -> None:
