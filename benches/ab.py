@@ -2,7 +2,7 @@
 """Before/after and reference figures of issue 9, side by side, rounds alternating.
 
     python benches/ab.py --baseline-python /path/to/baseline/venv/bin/python
-                         [--rounds R] [--steps S] [--paper-rounds P]
+                         [--rounds R] [--steps S] [--paper-rounds P] [--paper-only]
 
 Each round runs, one after the other in fresh processes:
   kernel-new / kernel-base   _core.run_batch on the bench case (benches/bench.toml,
@@ -12,7 +12,8 @@ Each round runs, one after the other in fresh processes:
   sweep-j1                   mrsweep.sweep(bench case, jobs=1) end to end (new only)
 and, for --paper-rounds of the rounds, `mrsweep run examples/paper.toml -j 2`
 with the new and the baseline build (the baseline's own copy of paper.toml
-when the baseline tree is given by --baseline-repo, else this one).
+when the baseline tree is given by --baseline-repo, else this one), wall
+clock and CPU time (user + system); --paper-only runs only these, P rounds.
 Medians and per-round ranges are printed with the CPU model and the lane
 variant. The baseline is a build of the commit before issue 9 in its own
 directory and virtualenv (benches/README.md says how).
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -90,16 +92,21 @@ def py_json(python: str, code: str, env: dict[str, str] | None = None) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def paper_seconds(python: str, toml: Path) -> float:
+def paper_seconds(python: str, toml: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of one `mrsweep run TOML -j 2` (CPU: user + system
+    of the child, which the machine's other load moves far less)."""
     exe = Path(python).with_name("mrsweep")
     with tempfile.TemporaryDirectory() as d:
         cmd = [str(exe), "run", str(toml), "-j", "2", "--no-progress", "-o", d + "/out"]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True, check=False)
         el = time.perf_counter() - t
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)}: {r.stderr[-1500:]}")
-    return el
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return el, cpu
 
 
 def c_reference(steps: int) -> tuple[Path | None, str]:
@@ -156,13 +163,18 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--paper-rounds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=50_000)  # the bench case: 5 s at 1e-4
+    ap.add_argument(
+        "--paper-only", action="store_true", help="only the paper.toml rows, --paper-rounds rounds"
+    )
     a = ap.parse_args()
+    if a.paper_only:
+        a.rounds = a.paper_rounds
     new_py = sys.executable
     benches = str(HERE)
     k = KERNEL.format(benches=benches, steps=a.steps)
     sw = SWEEP.format(benches=benches, steps=a.steps)
-    exe, msg = c_reference(a.steps)
-    if exe is None:
+    exe, msg = (None, "") if a.paper_only else c_reference(a.steps)
+    if exe is None and msg:
         print(msg)
     base_paper = (a.baseline_repo or REPO) / "examples" / "paper.toml"
     rows: dict[str, list[float]] = {}
@@ -175,6 +187,13 @@ def main() -> int:
         add(name + "-cpu", out["cpu_sps"])
 
     for r in range(a.rounds):
+        if a.paper_only:
+            for name, py in (("new", new_py), ("base", a.baseline_python)):
+                wall, cpu = paper_seconds(py, base_paper)
+                add(f"paper-j2-{name}-s", wall)
+                add(f"paper-j2-{name}-cpu-s", cpu)
+            print(f"round {r + 1}: " + ", ".join(f"{n} {v[-1]:.4g}" for n, v in rows.items()))
+            continue
         add_kernel("kernel-new", py_json(new_py, k))
         add_kernel("kernel-base", py_json(a.baseline_python, k))
         add_kernel("kernel-new-avx2", py_json(new_py, k, {"MRSWEEP_ISA": "avx2"}))
@@ -188,8 +207,10 @@ def main() -> int:
         add("sweep-j1-cpu", s["cpu_sps"])
         add("sweep-j1-kernel-cpu", s["kernel_cpu_sps"])
         if r < a.paper_rounds:
-            add("paper-j2-new-s", paper_seconds(new_py, base_paper))
-            add("paper-j2-base-s", paper_seconds(a.baseline_python, base_paper))
+            for name, py in (("new", new_py), ("base", a.baseline_python)):
+                wall, cpu = paper_seconds(py, base_paper)
+                add(f"paper-j2-{name}-s", wall)
+                add(f"paper-j2-{name}-cpu-s", cpu)
         print(
             f"round {r + 1}: " + ", ".join(f"{n} {v[-1]:.4g}" for n, v in rows.items()), flush=True
         )
@@ -235,6 +256,10 @@ def main() -> int:
         )
     print(
         f"| paper.toml -j 2: before / new time (≥ 8) | {ratio('paper-j2-new-s', 'paper-j2-base-s', invert=True)} |"
+    )
+    print(
+        "| paper.toml -j 2: before / new CPU time "
+        f"| {ratio('paper-j2-new-cpu-s', 'paper-j2-base-cpu-s', invert=True)} |"
     )
     return 0
 
