@@ -848,9 +848,9 @@ fn band_nodes<const S: usize>(packs: &mut [BandPack]) -> [[f64; 3]; S] {
 }
 
 /// Hermite weights (value, derivative·H) of the eight stencil nodes at the D
-/// points x = r/D, r = 0..D, of the central interval: p(x) = Σ_s h_s(x)·f_s
-/// + g_s(x)·f'_s with h_s = (1 − 2(x − x_s)·l_s'(x_s))·l_s², g_s =
-/// (x − x_s)·l_s², l_s the Lagrange basis (also returned: l_s(x)).
+/// points x = r/D, r = 0..D, of the central interval: p(x) =
+/// Σ_s h_s(x)·f_s + g_s(x)·f'_s with h_s = (1 − 2(x − x_s)·l_s'(x_s))·l_s²,
+/// g_s = (x − x_s)·l_s², l_s the Lagrange basis (also returned: l_s(x)).
 #[allow(clippy::type_complexity)]
 fn hermite_weights<const D: usize>() -> (
     [[f64; D]; STENCIL],
