@@ -26,6 +26,7 @@ pub mod spring;
 pub mod stability;
 pub mod state;
 pub mod substeps;
+pub mod tanh;
 pub mod weighting;
 
 #[cfg(feature = "python")]

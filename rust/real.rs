@@ -51,7 +51,15 @@ pub trait Real:
     fn clamp(self, lo: f64, hi: f64) -> Self;
     /// [`clamp_to`] lane by lane: two selects, NaN maps to `lo`.
     fn clamp_to(self, lo: Self, hi: Self) -> Self;
-    fn tanh(self) -> Self;
+    /// self·2^k for integral k with a normal result: exact, so every
+    /// instance gives the same bits (used by [`crate::tanh::tanh`]).
+    fn mul_pow2(self, k: Self) -> Self;
+    /// [`crate::tanh::tanh`]: one copy for every instance, the same bits
+    /// at every width (not libm's bits).
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        crate::tanh::tanh(self)
+    }
     fn powf(self, e: Self) -> Self;
 
     fn gt(self, o: Self) -> Self::Mask;
@@ -109,8 +117,8 @@ impl Real for f64 {
         clamp_to(self, lo, hi)
     }
     #[inline(always)]
-    fn tanh(self) -> Self {
-        f64::tanh(self)
+    fn mul_pow2(self, k: Self) -> Self {
+        self * pow2(k)
     }
     #[inline(always)]
     fn powf(self, e: Self) -> Self {
@@ -178,6 +186,12 @@ pub struct Lanes<const W: usize>(pub [f64; W]);
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(64))]
 pub struct LaneMask<const W: usize>(pub [u64; W]);
+
+/// 2^k for integral k in [−1022, 1023], built from its exponent field.
+#[inline(always)]
+fn pow2(k: f64) -> f64 {
+    f64::from_bits(((k as i64 + 1023) as u64) << 52)
+}
 
 #[inline(always)]
 fn bits(b: bool) -> u64 {
@@ -332,8 +346,8 @@ impl<const W: usize> Real for Lanes<W> {
         lanewise_map!(self, l, clamp_to(self.0[l], lo.0[l], hi.0[l]))
     }
     #[inline(always)]
-    fn tanh(self) -> Self {
-        lanewise_map!(self, l, self.0[l].tanh())
+    fn mul_pow2(self, k: Self) -> Self {
+        lanewise_map!(self, l, self.0[l] * pow2(k.0[l]))
     }
     #[inline(always)]
     fn powf(self, e: Self) -> Self {
@@ -440,7 +454,8 @@ mod tests {
         same(a.max(b), &|l| xs[l].max(b[l]));
         same(a.clamp(-1.0, 2.0), &|l| xs[l].clamp(-1.0, 2.0));
         same(a.clamp_to(b, c), &|l| clamp_to(xs[l], b[l], c[l]));
-        same(a.tanh(), &|l| xs[l].tanh());
+        same(a.tanh(), &|l| Real::tanh(xs[l]));
+        same(a.mul_pow2(Lanes([-3.0; LANES])), &|l| xs[l] / 8.0);
         same(a.abs(), &|l| xs[l].abs());
         same(Lanes::<LANES>::select(a.gt(b), a, c), &|l| {
             if xs[l] > b[l] {

@@ -6,7 +6,8 @@
 //! Every operation is the IEEE operation of `f64` lane by lane — comparisons
 //! are ordered and quiet like Rust's, `max` follows `f64::max` on NaN, `mul_add`
 //! is one fused operation like `f64::mul_add` — so these give the bits of the
-//! scalar instance. tanh and powf go through libm lane by lane.
+//! scalar instance. powf goes through libm lane by lane; tanh is the generic
+//! one of rust/tanh.rs, built from these operations.
 //!
 //! These types may only be used inside functions compiled with the matching
 //! target features, on a CPU that has them (rust/lanes.rs checks the CPU and
@@ -31,14 +32,6 @@ macro_rules! via_array {
             fn from_array(a: [f64; $w]) -> Self {
                 // SAFETY: same size, every bit pattern is valid.
                 unsafe { std::mem::transmute::<[f64; $w], $t>(a) }
-            }
-            #[inline(always)]
-            fn map(self, f: impl Fn(f64) -> f64) -> Self {
-                let mut a = self.to_array();
-                for v in a.iter_mut() {
-                    *v = f(*v);
-                }
-                Self::from_array(a)
             }
         }
     };
@@ -206,8 +199,14 @@ impl Real for F64x16 {
         Self::select(above.le(hi), above, hi)
     }
     #[inline(always)]
-    fn tanh(self) -> Self {
-        self.map(f64::tanh)
+    fn mul_pow2(self, k: Self) -> Self {
+        // SAFETY: AVX-512F code only. scalef: self·2^floor(k), exact here.
+        unsafe {
+            F64x16([
+                _mm512_scalef_pd(self.0[0], k.0[0]),
+                _mm512_scalef_pd(self.0[1], k.0[1]),
+            ])
+        }
     }
     #[inline(always)]
     fn powf(self, e: Self) -> Self {
@@ -457,8 +456,19 @@ impl Real for F64x8 {
         Self::select(above.le(hi), above, hi)
     }
     #[inline(always)]
-    fn tanh(self) -> Self {
-        self.map(f64::tanh)
+    fn mul_pow2(self, k: Self) -> Self {
+        // SAFETY: AVX2 code only. k + 2^52 + 1023 holds k + 1023 in its low
+        // mantissa bits; shifted into the exponent field that is 2^k.
+        // (Written out: a closure would be compiled without AVX2.)
+        unsafe {
+            let bias = _mm256_set1_pd(4_503_599_627_370_496.0 + 1023.0);
+            let b0 = _mm256_castpd_si256(_mm256_add_pd(k.0[0], bias));
+            let b1 = _mm256_castpd_si256(_mm256_add_pd(k.0[1], bias));
+            F64x8([
+                _mm256_mul_pd(self.0[0], _mm256_castsi256_pd(_mm256_slli_epi64::<52>(b0))),
+                _mm256_mul_pd(self.0[1], _mm256_castsi256_pd(_mm256_slli_epi64::<52>(b1))),
+            ])
+        }
     }
     #[inline(always)]
     fn powf(self, e: Self) -> Self {
@@ -522,5 +532,83 @@ impl Real for F64x8 {
     fn all(m: M8) -> bool {
         // SAFETY: AVX2 code only.
         unsafe { _mm256_movemask_pd(m.0[0]) == 0xf && _mm256_movemask_pd(m.0[1]) == 0xf }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Doubles over the whole range of tanh's argument: a geometric sweep
+    /// of both signs, ±0, ±inf and NaN.
+    fn inputs() -> Vec<f64> {
+        let mut xs = vec![0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN];
+        let mut x = f64::from_bits(1);
+        while x < 1e3 {
+            xs.extend([x, -x]);
+            x = (x * 1.001).max(f64::from_bits(x.to_bits() + 1));
+        }
+        xs
+    }
+
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn tanh_avx512(x: [f64; 16], k: [f64; 16]) -> ([f64; 16], [f64; 16]) {
+        let (x, k) = (F64x16::from_array(x), F64x16::from_array(k));
+        (x.tanh().to_array(), x.mul_pow2(k).to_array())
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn tanh_avx2(x: [f64; 8], k: [f64; 8]) -> ([f64; 8], [f64; 8]) {
+        let (x, k) = (F64x8::from_array(x), F64x8::from_array(k));
+        (x.tanh().to_array(), x.mul_pow2(k).to_array())
+    }
+
+    /// tanh and mul_pow2 of both AVX variants give the width-1 bits.
+    #[test]
+    fn tanh_of_every_avx_variant_is_the_width_1_tanh() {
+        let xs = inputs();
+        let k_of = |i: usize| (i % 117) as f64 - 60.0;
+        let avx512 = is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("fma");
+        let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+        for (c, chunk) in xs.chunks(16).enumerate() {
+            let x: [f64; 16] = std::array::from_fn(|l| chunk[l % chunk.len()]);
+            let k: [f64; 16] = std::array::from_fn(|l| k_of(c * 16 + l));
+            let want_t = x.map(Real::tanh);
+            let want_p: [f64; 16] = std::array::from_fn(|l| Real::mul_pow2(x[l], k[l]));
+            let same = |got: &[f64], want: &[f64], off: usize| {
+                for l in 0..got.len() {
+                    let ok = got[l].to_bits() == want[l].to_bits()
+                        || (got[l].is_nan() && want[l].is_nan());
+                    assert!(ok, "{:e}: {:e} vs {:e}", x[off + l], got[l], want[l]);
+                }
+            };
+            if avx512 {
+                // SAFETY: the CPU has AVX-512F and FMA (checked above).
+                let (t, p) = unsafe { tanh_avx512(x, k) };
+                same(&t, &want_t, 0);
+                // mul_pow2 is exact only for normal products.
+                for l in 0..16 {
+                    if want_p[l].is_normal() {
+                        same(&p[l..=l], &want_p[l..=l], l);
+                    }
+                }
+            }
+            if avx2 {
+                for h in 0..2 {
+                    let (x8, k8) = (
+                        std::array::from_fn(|l| x[8 * h + l]),
+                        std::array::from_fn(|l| k[8 * h + l]),
+                    );
+                    // SAFETY: the CPU has AVX2 and FMA (checked above).
+                    let (t, p) = unsafe { tanh_avx2(x8, k8) };
+                    same(&t, &want_t[8 * h..8 * h + 8], 8 * h);
+                    for l in 0..8 {
+                        if want_p[8 * h + l].is_normal() {
+                            same(&p[l..=l], &want_p[8 * h + l..=8 * h + l], 8 * h + l);
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -1,0 +1,253 @@
+//! tanh written once over [`Real`]: the one copy the scalar instance and
+//! every lane type run, so width 1 and every lane width and ISA variant give
+//! the same bits by construction (libm's tanh, called lane by lane, cost
+//! ≈ 15–20 ns a call, four per RK4 step of a Bingham damper).
+//!
+//! Both branches are computed and blended by masks (no branching on a value):
+//! - |x| < 0.625: x + x·z·P(z)/Q(z), z = x², Cephes' rational (Moshier,
+//!   Cephes Math Library, tanh.c; its approximation error is 0.04 ulp here);
+//! - |x| ≥ 0.625: 1 − 2e/(1 + e), e = exp(−2|x|), |x| held at 20 (where tanh
+//!   is 1 in f64); exp by Cody–Waite reduction to r in [−ln2/2, ln2/2], its
+//!   Taylor polynomial of degree 13 (truncation 4e-18) by Estrin's scheme
+//!   (short dependency chains: the force is on the RK4 chain), and 2^k
+//!   exactly ([`Real::mul_pow2`]).
+//!
+//! The two quotients share one division. The large branch is compensated:
+//! 1 + e as a double-double, the division's remainder by FMA, and 1 − q with
+//! its rounding error carried, so the three roundings near |x| = 0.625 (where
+//! q reaches 0.45) do not add up. Measured against correctly rounded values
+//! (rust/testdata/tanh_truth.txt, mpmath): at most 1 ulp; libm's tanh: 2.
+//! |x| ≤ 2^-28, ±0 and NaN return x (tanh(x) rounds to x there).
+
+use crate::real::Real;
+
+/// Cephes' tanh numerator P(z) and denominator Q(z) (leading 1 omitted).
+const P: [f64; 3] = [
+    -9.643_991_794_250_522e-1,
+    -9.928_772_310_019_186e1,
+    -1.614_687_684_417_084_5e3,
+];
+const Q: [f64; 3] = [
+    1.128_116_784_916_329_3e2,
+    2.235_488_390_601_004_8e3,
+    4.844_063_053_251_255e3,
+];
+/// |x| below which the rational branch runs (Cephes' split).
+const SPLIT: f64 = 0.625;
+/// |x| held here in the exp branch: tanh(20) is 1 in f64 (from 19.06 on).
+const SATURATE: f64 = 20.0;
+/// 2^-28: below it tanh(x) = x·(1 − x²/3 + …) rounds to x.
+const TINY: f64 = 3.725_290_298_461_914e-9;
+/// ln 2 split for Cody–Waite: LN2_HI has 32 significant bits, so k·LN2_HI
+/// is exact for the |k| ≤ 58 used here (fdlibm's constants).
+const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+const LOG2E: f64 = std::f64::consts::LOG2_E;
+/// 1.5·2^52: (v + ROUND) − ROUND rounds v to the nearest integer (|v| < 2^51).
+const ROUND: f64 = 6_755_399_441_055_744.0;
+/// 1/n!, n = 0..=13.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0,
+    1.0,
+    1.0 / 2.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362880.0,
+    1.0 / 3628800.0,
+    1.0 / 39916800.0,
+    1.0 / 479001600.0,
+    1.0 / 6227020800.0,
+];
+
+/// exp(y) for y in [−2·SATURATE, 0] (or NaN), to about 1 ulp.
+#[inline(always)]
+fn exp_nonpositive<R: Real>(y: R) -> R {
+    let k = (y * R::splat(LOG2E) + R::splat(ROUND)) - R::splat(ROUND);
+    let r = (-k).mul_add(R::splat(LN2_HI), y);
+    let r = (-k).mul_add(R::splat(LN2_LO), r);
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let p01 = r.mul_add(R::splat(EXP_TAYLOR[1]), R::splat(EXP_TAYLOR[0]));
+    let p23 = r.mul_add(R::splat(EXP_TAYLOR[3]), R::splat(EXP_TAYLOR[2]));
+    let p45 = r.mul_add(R::splat(EXP_TAYLOR[5]), R::splat(EXP_TAYLOR[4]));
+    let p67 = r.mul_add(R::splat(EXP_TAYLOR[7]), R::splat(EXP_TAYLOR[6]));
+    let p89 = r.mul_add(R::splat(EXP_TAYLOR[9]), R::splat(EXP_TAYLOR[8]));
+    let p1011 = r.mul_add(R::splat(EXP_TAYLOR[11]), R::splat(EXP_TAYLOR[10]));
+    let p1213 = r.mul_add(R::splat(EXP_TAYLOR[13]), R::splat(EXP_TAYLOR[12]));
+    let q0 = r2.mul_add(p23, p01);
+    let q1 = r2.mul_add(p67, p45);
+    let q2 = r2.mul_add(p1011, p89);
+    let s0 = r4.mul_add(q1, q0);
+    let s1 = r4.mul_add(p1213, q2);
+    r8.mul_add(s1, s0).mul_pow2(k)
+}
+
+/// tanh(x), the same bits for every [`Real`] (module documentation).
+///
+/// Inlined in optimised builds (it must be compiled with the lane kernel's
+/// target features); out of line in debug builds, where every temporary of
+/// an inlined function takes its own slot in the kernel's frame (already
+/// ≈ 2 MB there, the size of a test thread's stack). The same IEEE
+/// operations either way, so the same bits.
+#[cfg_attr(not(debug_assertions), inline(always))]
+#[cfg_attr(debug_assertions, inline(never))]
+pub fn tanh<R: Real>(x: R) -> R {
+    let one = R::splat(1.0);
+    let zero = R::splat(0.0);
+    let a = x.abs();
+    let small = a.lt(R::splat(SPLIT));
+    // The rational branch's correction x·z·P(z) / Q(z).
+    let z = x * x;
+    let p = z
+        .mul_add(R::splat(P[0]), R::splat(P[1]))
+        .mul_add(z, R::splat(P[2]));
+    let q = (z + R::splat(Q[0]))
+        .mul_add(z, R::splat(Q[1]))
+        .mul_add(z, R::splat(Q[2]));
+    // The exp branch's q = 2e/(1 + e); d + dl = 1 + e exactly (e ≤ 1).
+    let e = exp_nonpositive(a.clamp(0.0, SATURATE) * R::splat(-2.0));
+    let d = e + one;
+    let num = R::select(small, x * z * p, e + e);
+    let den = R::select(small, q, d);
+    let dl = R::select(small, zero, (one - d) + e);
+    let t = num / den;
+    // 2e/(d + dl) − t ≈ (remainder − t·dl)/d, 1/d ≈ 1 − e + e² (the
+    // correction is ~1 ulp, so its own 2 % error is far below one).
+    let rem = (-t).mul_add(den, num);
+    let inv_d = R::select(small, zero, e.mul_add(e, one - e));
+    let corr = (-t).mul_add(dl, rem) * inv_d;
+    // base + s·t as h + hl exactly (|base| ≥ |t|), then the correction.
+    let s = R::select(small, one, -one);
+    let base = R::select(small, x, one);
+    let h = s.mul_add(t, base);
+    let hl = s.mul_add(t, base - h);
+    let th = h + s.mul_add(corr, hl);
+    // The exp branch ran on |x|: give it x's sign (an exact negation).
+    let th = R::select(small | !x.lt(zero), th, -th);
+    R::select(a.gt(R::splat(TINY)), th, x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::real::{Lanes, LANES};
+
+    /// |a − b| in ulps of b (b finite).
+    fn ulps(a: f64, b: f64) -> f64 {
+        if a == b {
+            return 0.0;
+        }
+        let b = b.abs();
+        let ulp = f64::from_bits(b.to_bits() + 1) - b;
+        (a.abs() - b).abs() / ulp
+    }
+
+    /// A geometric sweep of |x| from the smallest subnormal to 40 (ratio
+    /// 1 + 1e-4: 7.5e6 points, every subnormal step of one bit up to
+    /// 1e4 bits) with both signs, plus 4e4 consecutive doubles around the
+    /// branch split, 0.55, the saturation and the tiny cut.
+    fn sweep(mut f: impl FnMut(f64)) {
+        let mut x = f64::from_bits(1);
+        while x < 40.0 {
+            f(x);
+            f(-x);
+            x = (x * (1.0 + 1e-4)).max(f64::from_bits(x.to_bits() + 1));
+        }
+        for centre in [SPLIT, 0.55, 19.06, SATURATE, TINY] {
+            let mut v = centre;
+            let mut w = centre;
+            for _ in 0..20_000 {
+                f(v);
+                f(-v);
+                f(w);
+                f(-w);
+                v = f64::from_bits(v.to_bits() + 1);
+                w = f64::from_bits(w.to_bits() - 1);
+            }
+        }
+    }
+
+    #[test]
+    fn tanh_is_within_2_ulp_of_libm_and_exactly_odd() {
+        let mut worst = (0.0, 0.0);
+        sweep(|x| {
+            let t = tanh(x);
+            let e = ulps(t, x.tanh());
+            if e > worst.0 {
+                worst = (e, x);
+            }
+            assert_eq!(tanh(-x).to_bits(), (-t).to_bits(), "odd at {x:e}");
+            assert!(t.abs() <= 1.0);
+        });
+        // Measured: 2 ulp (at x ≈ 0.0307, where libm's own error is the
+        // larger: see the correctly rounded test below).
+        assert!(worst.0 <= 2.0, "{} ulp at {:e}", worst.0, worst.1);
+    }
+
+    /// Correctly rounded tanh at 4,000 points over the whole domain, from
+    /// mpmath at 160 bits (rust/testdata/tanh_truth.py writes the file).
+    #[test]
+    fn tanh_is_within_1_ulp_of_the_correctly_rounded_value() {
+        let text = include_str!("testdata/tanh_truth.txt");
+        let (mut worst, mut worst_libm, mut n) = (0.0f64, 0.0f64, 0);
+        for line in text.lines().filter(|l| !l.starts_with('#')) {
+            let mut it = line.split_whitespace();
+            let mut next = || f64::from_bits(u64::from_str_radix(it.next().unwrap(), 16).unwrap());
+            let (x, want) = (next(), next());
+            worst = worst.max(ulps(tanh(x), want));
+            worst_libm = worst_libm.max(ulps(x.tanh(), want));
+            n += 1;
+        }
+        assert!(n >= 4000, "{n} points");
+        // Measured: 1 ulp (libm on the same points: {worst_libm}).
+        assert!(worst <= 1.0, "{worst} ulp (libm {worst_libm})");
+    }
+
+    #[test]
+    fn tanh_special_values() {
+        let cases = [
+            (0.0, 0.0),
+            (-0.0, -0.0),
+            (f64::INFINITY, 1.0),
+            (f64::NEG_INFINITY, -1.0),
+            (f64::MAX, 1.0),
+            (-f64::MAX, -1.0),
+            (19.1, 1.0),
+            (700.0, 1.0),
+            (f64::from_bits(1), f64::from_bits(1)),
+            (-f64::MIN_POSITIVE, -f64::MIN_POSITIVE),
+            (1e-300, 1e-300),
+            (TINY, TINY),
+        ];
+        for (x, want) in cases {
+            assert_eq!(tanh(x).to_bits(), want.to_bits(), "tanh({x:e})");
+        }
+        assert!(tanh(f64::NAN).is_nan());
+        assert_eq!(tanh(-f64::NAN).to_bits(), (-f64::NAN).to_bits());
+        // tanh(19) = 1 − 6.3e-17 rounds below 1; from 19.06 on it is 1.
+        assert!(tanh(19.0) < 1.0 && tanh(19.1) == 1.0);
+    }
+
+    #[test]
+    fn tanh_of_a_lane_block_is_the_width_1_tanh_lane_by_lane() {
+        let mut xs = Vec::new();
+        sweep(|x| {
+            if xs.len() < 400_000 {
+                xs.push(x);
+            }
+        });
+        xs.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0, 0.0]);
+        for chunk in xs.chunks(LANES) {
+            let v = Lanes::<LANES>::from_fn(|l| chunk[l % chunk.len()]);
+            let t = tanh(v);
+            for l in 0..LANES {
+                assert_eq!(t[l].to_bits(), tanh(v[l]).to_bits(), "{:e}", v[l]);
+            }
+        }
+    }
+}
