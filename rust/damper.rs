@@ -610,11 +610,14 @@ pub struct DamperConsts<R: Real> {
     pub inv_tau: R,
     pub cmd_min: R,
     pub cmd_max: R,
-    /// Bingham: c0 + beta2, fy0, fy_gain, v_eps.
+    /// Bingham: c0 + beta2, fy0, fy_gain, 1/v_eps (a multiply at every
+    /// stage, not a division on the RK4 chain).
     c0_beta2: R,
     fy0: R,
     fy_gain: R,
-    v_eps: R,
+    inv_v_eps: R,
+    /// 1/fy_gain, for the inverse model.
+    inv_fy_gain: R,
     /// Bouc–Wen and its parallel viscous part.
     bw: Option<BoucWenConsts<R>>,
     beta2: R,
@@ -648,7 +651,8 @@ impl<R: Real> DamperConsts<R> {
             c0_beta2: R::from_fn(|l| bingham(l)[0]),
             fy0: R::from_fn(|l| bingham(l)[1]),
             fy_gain: R::from_fn(|l| bingham(l)[2]),
-            v_eps: R::from_fn(|l| bingham(l)[3]),
+            inv_v_eps: R::from_fn(|l| 1.0 / bingham(l)[3]),
+            inv_fy_gain: R::from_fn(|l| 1.0 / bingham(l)[2]),
             bw,
             beta2: R::from_fn(|l| damper(l).beta2),
         }
@@ -697,7 +701,7 @@ impl<R: Real> DamperConsts<R> {
         match self.kind {
             DamperKind::Viscous => eff * r2,
             DamperKind::Bingham => {
-                self.c0_beta2 * r2 + (self.fy0 + self.fy_gain * eff) * (r2 / self.v_eps).tanh()
+                self.c0_beta2 * r2 + (self.fy0 + self.fy_gain * eff) * (r2 * self.inv_v_eps).tanh()
             }
             DamperKind::BoucWen(power) => {
                 assert!(N == STATE_LEN, "Bouc–Wen needs its internal states");
@@ -739,8 +743,11 @@ impl<R: Real> DamperConsts<R> {
         match self.kind {
             DamperKind::Viscous => f_d / r2,
             DamperKind::Bingham => {
-                let t = (r2 / self.v_eps).tanh();
-                let i = ((f_d - self.c0_beta2 * r2) / t - self.fy0) / self.fy_gain;
+                // The forward model's tanh, bit for bit.
+                let t = (r2 * self.inv_v_eps).tanh();
+                // Multiplies by 1/t (shared by a law's two calls) and 1/fy_gain.
+                let inv_t = R::splat(1.0) / t;
+                let i = (f_d - self.c0_beta2 * r2).mul_add(inv_t, -self.fy0) * self.inv_fy_gain;
                 R::select(i.is_finite(), i, lo).clamp_to(lo, hi)
             }
             DamperKind::BoucWen(_) => {

@@ -175,6 +175,8 @@ pub struct ModelConsts<R: Real> {
     /// Force tracking: the damper's inverse model, and Bouc–Wen's
     /// filter decay exp(−η·h) over the sample period h.
     tracking: R::Mask,
+    /// Some lane of the block tracks a force.
+    any_tracking: bool,
     damper: DamperConsts<R>,
     decay: R,
     optimal: R::Mask,
@@ -218,6 +220,7 @@ impl<R: Real> ModelConsts<R> {
         };
         ModelConsts {
             tracking: R::mask_from_fn(tracking),
+            any_tracking: (0..R::WIDTH).any(tracking),
             damper: DamperConsts::gather(&damper),
             decay: R::from_fn(|l| match &damper(l).model {
                 DamperModel::BoucWen(bw) => (-bw.eta * period).exp(),
@@ -302,7 +305,8 @@ impl<R: Real> ModelConsts<R> {
         );
         let lyapunov = R::select((-xpb * lyap_force).gt(zero), r.hi, r.off);
         // Force tracking: the desired force through the damper's inverse.
-        let (optimal, friction) = if r.viscous {
+        // (Skipped when no lane of the block tracks: the selects would drop it.)
+        let (optimal, friction) = if r.viscous || !self.any_tracking {
             (optimal, friction)
         } else {
             let signed = R::select(ds.lt(zero), -f_fric, f_fric);

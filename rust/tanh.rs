@@ -63,7 +63,7 @@ const EXP_TAYLOR: [f64; 14] = [
     1.0 / 6227020800.0,
 ];
 
-/// exp(y) for y in [−2·SATURATE, 0] (or NaN), to about 1 ulp.
+/// exp(y) for y in [−2·SATURATE, 0], to about 1 ulp.
 #[inline(always)]
 fn exp_nonpositive<R: Real>(y: R) -> R {
     let k = (y * R::splat(LOG2E) + R::splat(ROUND)) - R::splat(ROUND);
@@ -110,7 +110,9 @@ pub fn tanh<R: Real>(x: R) -> R {
         .mul_add(z, R::splat(Q[1]))
         .mul_add(z, R::splat(Q[2]));
     // The exp branch's q = 2e/(1 + e); d + dl = 1 + e exactly (e ≤ 1).
-    let e = exp_nonpositive(a.clamp(0.0, SATURATE) * R::splat(-2.0));
+    // (NaN becomes SATURATE here; the last select returns it.)
+    let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
+    let e = exp_nonpositive(held * R::splat(-2.0));
     let d = e + one;
     let num = R::select(small, x * z * p, e + e);
     let den = R::select(small, q, d);
