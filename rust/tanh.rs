@@ -12,24 +12,26 @@
 //!   (short dependency chains: the force is on the RK4 chain), and 2^k
 //!   exactly ([`Real::mul_pow2`]).
 //!
-//! The two quotients share one division. The large branch is compensated:
-//! 1 + e as a double-double, the division's remainder by FMA, and 1 − q with
-//! its rounding error carried, so the three roundings near |x| = 0.625 (where
-//! q reaches 0.45) do not add up. Measured against correctly rounded values
-//! (rust/testdata/tanh_truth.txt, mpmath): at most 1 ulp; libm's tanh: 2.
+//! The two quotients share one division. Measured against correctly rounded
+//! values (mpmath): at most 2 ulp, 1 ulp or more at 9 % of 300,000 points
+//! over the domain (libm's tanh: at most 2 ulp too); within 2 ulp of libm
+//! over a dense sweep. A compensated form (1 + e as a double-double, the
+//! division's remainder, 1 − q with its rounding error carried) cut the
+//! 1-ulp share to 6 % but not the maximum, for 12 more operations a call.
 //! |x| ≤ 2^-28, ±0 and NaN return x (tanh(x) rounds to x there).
 
 use crate::real::Real;
 
-/// Cephes' tanh numerator P(z) and denominator Q(z) (leading 1 omitted).
+/// Cephes' tanh numerator P(z) and denominator Q(z) (leading 1 omitted), the
+/// doubles nearest its 21-digit constants (a test checks them).
 const P: [f64; 3] = [
-    -9.643_991_794_250_522e-1,
-    -9.928_772_310_019_186e1,
+    -9.643_991_794_250_523e-1,
+    -9.928_772_310_019_185e1,
     -1.614_687_684_417_084_5e3,
 ];
 const Q: [f64; 3] = [
     1.128_116_784_916_329_3e2,
-    2.235_488_390_601_004_8e3,
+    2.235_488_390_601_004_5e3,
     4.844_063_053_251_255e3,
 ];
 /// |x| below which the rational branch runs (Cephes' split).
@@ -109,26 +111,15 @@ pub fn tanh<R: Real>(x: R) -> R {
     let q = (z + R::splat(Q[0]))
         .mul_add(z, R::splat(Q[1]))
         .mul_add(z, R::splat(Q[2]));
-    // The exp branch's q = 2e/(1 + e); d + dl = 1 + e exactly (e ≤ 1).
-    // (NaN becomes SATURATE here; the last select returns it.)
+    // The exp branch's 2e/(1 + e), e = exp(−2|x|) (NaN becomes SATURATE
+    // here; the last select returns it). One division for both branches.
     let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
     let e = exp_nonpositive(held * R::splat(-2.0));
-    let d = e + one;
     let num = R::select(small, x * z * p, e + e);
-    let den = R::select(small, q, d);
-    let dl = R::select(small, zero, (one - d) + e);
+    let den = R::select(small, q, e + one);
     let t = num / den;
-    // 2e/(d + dl) − t ≈ (remainder − t·dl)/d, 1/d ≈ 1 − e + e² (the
-    // correction is ~1 ulp, so its own 2 % error is far below one).
-    let rem = (-t).mul_add(den, num);
-    let inv_d = R::select(small, zero, e.mul_add(e, one - e));
-    let corr = (-t).mul_add(dl, rem) * inv_d;
-    // base + s·t as h + hl exactly (|base| ≥ |t|), then the correction.
-    let s = R::select(small, one, -one);
-    let base = R::select(small, x, one);
-    let h = s.mul_add(t, base);
-    let hl = s.mul_add(t, base - h);
-    let th = h + s.mul_add(corr, hl);
+    // x + t, or 1 − t.
+    let th = R::select(small, one, -one).mul_add(t, R::select(small, x, one));
     // The exp branch ran on |x|: give it x's sign (an exact negation).
     let th = R::select(small | !x.lt(zero), th, -th);
     R::select(a.gt(R::splat(TINY)), th, x)
@@ -186,15 +177,15 @@ mod tests {
             assert_eq!(tanh(-x).to_bits(), (-t).to_bits(), "odd at {x:e}");
             assert!(t.abs() <= 1.0);
         });
-        // Measured: 2 ulp (at x ≈ 0.0307, where libm's own error is the
-        // larger: see the correctly rounded test below).
+        // Measured: 2 ulp (at x ≈ 0.0586; over 1.4e10 points of this sweep
+        // at ratio 1 + 1e-7, 2 ulp at 1.7e-5 of them, never 3).
         assert!(worst.0 <= 2.0, "{} ulp at {:e}", worst.0, worst.1);
     }
 
-    /// Correctly rounded tanh at 4,000 points over the whole domain, from
+    /// Correctly rounded tanh at 4,002 points over the whole domain, from
     /// mpmath at 160 bits (rust/testdata/tanh_truth.py writes the file).
     #[test]
-    fn tanh_is_within_1_ulp_of_the_correctly_rounded_value() {
+    fn tanh_is_within_2_ulp_of_the_correctly_rounded_value() {
         let text = include_str!("testdata/tanh_truth.txt");
         let (mut worst, mut worst_libm, mut n) = (0.0f64, 0.0f64, 0);
         for line in text.lines().filter(|l| !l.starts_with('#')) {
@@ -206,8 +197,34 @@ mod tests {
             n += 1;
         }
         assert!(n >= 4000, "{n} points");
-        // Measured: 1 ulp (libm on the same points: {worst_libm}).
-        assert!(worst <= 1.0, "{worst} ulp (libm {worst_libm})");
+        // Measured: 2 ulp (libm's tanh on the same points: 2).
+        assert!(worst <= 2.0, "{worst} ulp (libm {worst_libm})");
+    }
+
+    #[test]
+    fn the_constants_are_cephes_and_fdlibm_to_the_nearest_double() {
+        // Cephes tanh.c, fdlibm e_exp.c, as printed there.
+        let p: [f64; 3] = [
+            "-9.64399179425052238628E-1".parse().unwrap(),
+            "-9.92877231001918586564E1".parse().unwrap(),
+            "-1.61468768441708447952E3".parse().unwrap(),
+        ];
+        let q: [f64; 3] = [
+            "1.12811678491632931402E2".parse().unwrap(),
+            "2.23548839060100448583E3".parse().unwrap(),
+            "4.84406305325125486048E3".parse().unwrap(),
+        ];
+        assert_eq!(p.map(f64::to_bits), P.map(f64::to_bits));
+        assert_eq!(q.map(f64::to_bits), Q.map(f64::to_bits));
+        let hi: f64 = "6.93147180369123816490e-01".parse().unwrap();
+        let lo: f64 = "1.90821492927058770002e-10".parse().unwrap();
+        assert_eq!(
+            (hi.to_bits(), lo.to_bits()),
+            (LN2_HI.to_bits(), LN2_LO.to_bits())
+        );
+        // LN2_HI's low 21 bits are zero: k·LN2_HI is exact for |k| < 2^21.
+        assert_eq!(LN2_HI.to_bits() & ((1 << 21) - 1), 0);
+        assert_eq!(hi + lo, std::f64::consts::LN_2);
     }
 
     #[test]
