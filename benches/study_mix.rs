@@ -225,6 +225,14 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
+/// This thread's time on a CPU (ns), from /proc/thread-self/schedstat
+/// (Linux): on a shared machine the time other processes hold the core
+/// does not count against the row.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -249,9 +257,12 @@ fn main() {
             if row.swept == "controller.kp" {
                 cols.push(("controller.kd", kd));
             }
-            let t = Instant::now();
+            let (t, cpu) = (Instant::now(), thread_cpu_ns());
             let out = run_batch(black_box(&row.params), &cols, seeds).unwrap();
-            let secs = t.elapsed().as_secs_f64();
+            let secs = match (cpu, thread_cpu_ns()) {
+                (Some(a), Some(b)) => (b - a) as f64 * 1e-9,
+                _ => t.elapsed().as_secs_f64(),
+            };
             rates[i].push(out.steps as f64 / secs / 1e6);
         }
     }
@@ -262,9 +273,10 @@ fn main() {
     };
     let reference = rates.first().map(|r| median(r)).unwrap_or(f64::NAN);
     println!(
-        "study mix: {} rounds, {} scenarios x 10,000 steps per row; CPU {}; lane variant {}",
+        "study mix: {} rounds, {} scenarios x 10,000 steps per row, timed by {}; CPU {}; lane variant {}",
         rounds,
         KP * KD * SEEDS,
+        if thread_cpu_ns().is_some() { "thread CPU time" } else { "wall time" },
         cpu_model(),
         mrsweep::lanes::isa_in_use()
     );
