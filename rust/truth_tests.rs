@@ -713,7 +713,8 @@ fn bingham_force_is_its_formula_including_the_yield_term() {
             let r2 = tr.v2[k] - tr.v1[k];
             let yield_force = (fy0 + fy_gain * tr.cmd[k]) * (r2 / v_eps).tanh();
             let want = (c0 + beta2) * r2 + yield_force;
-            // Measured: 0 (the same operations); the bound is rounding.
+            // Measured: 4.9e-16 (the core's tanh, rust/tanh.rs, and r2·(1/v_eps)
+            // against libm's tanh of r2/v_eps here); the bound is rounding.
             assert!(
                 (tr.damper_force[k] - want).abs() <= 1e-14 * want.abs().max(1.0),
                 "{law} at t = {}: {} vs {want}",

@@ -16,6 +16,7 @@ import pytest
 from mrsweep import _core
 from mrsweep.config import load_config, schema
 from mrsweep.errors import ConfigError, UnknownKeyError
+from scipy.integrate import solve_ivp
 
 PLANT = {
     "run.t_end": 0.5,
@@ -121,6 +122,64 @@ def test_bingham_with_zero_yield_is_the_viscous_damper():
         if name in ("cmd_mean",):  # 3000 N·s/m against 1 A
             continue
         assert v[name] == b[name] or (math.isnan(v[name]) and math.isnan(b[name])), name
+
+
+def bingham_reference(t_end, dt, current):
+    """The mount with a Bingham damper at a held current, integrated by
+    DOP853 with numpy's tanh, written here from the README's "The model" and
+    docs/dampers.md: F = (c0 + beta2)·ṡ2 + (fy0 + fy_gain·i)·tanh(ṡ2/v_eps)."""
+    m1, m2, c1, c2, b1, g = 50.0, 500.0, 2e6, 2e5, 2e3, 9.81
+    d1, d2 = (m1 + m2) * g / c1, m2 * g / c2
+    d = DAMPERS["bingham"]
+    c0, v_eps = d["damper.c0"], d["damper.v_eps"]
+    fy = d["damper.fy0"] + d["damper.fy_gain"] * current
+    amp, w = PLANT["disturbance.amplitude"], 2 * np.pi * PLANT["disturbance.freq_hz"]
+
+    def damper(r2):
+        return c0 * r2 + fy * np.tanh(r2 / v_eps)
+
+    def rhs(t, y):
+        z1, v1, z2, v2 = y
+        z0, v0 = amp * np.sin(w * t), amp * w * np.cos(w * t)
+        s1, s2 = z1 - z0, z2 - z1
+        f1 = b1 * (v1 - v0) + c1 * s1 if s1 <= d1 else c1 * d1
+        f2 = damper(v2 - v1) + c2 * s2 if s2 <= d2 else c2 * d2
+        return [v1, (f2 - f1) / m1, v2, -f2 / m2]
+
+    n = round(t_end / dt)
+    t_eval = np.arange(1, n + 1) * dt
+    sol = solve_ivp(
+        rhs, (0, t_end), [0, 0, 0, 0], method="DOP853", rtol=1e-11, atol=1e-14, t_eval=t_eval
+    )
+    assert sol.success
+    z1, v1, z2, v2 = sol.y
+    r2 = v2 - v1
+    return {
+        "z2_peak": np.abs(z2).max(),
+        "z2_rms": np.sqrt(np.mean(z2**2)),
+        "v2_rms": np.sqrt(np.mean(v2**2)),
+        "stroke2_peak": np.abs(z2 - z1).max(),
+        "energy_dissipated": np.sum(np.where(z2 - z1 <= d2, damper(r2) * r2, 0.0)) * dt,
+    }
+
+
+def test_bingham_mount_matches_scipy_dop853():
+    # The yield force (420 N at 1 A) is most of the damper force here: the
+    # tanh of rust/tanh.rs is what is being checked, against numpy's.
+    t_end, dt, current = 0.5, 1e-5, 1.0
+    want = bingham_reference(t_end, dt, current)
+    got, _ = run("bingham", run__t_end=t_end, run__dt=dt, controller__command=current)
+    assert got["status"] == "ok"
+    # 10x the measured relative error of each metric (measured in the comment).
+    tolerance = {
+        "z2_peak": 8e-12,  # 7.8e-13
+        "z2_rms": 6e-12,  # 5.4e-13
+        "v2_rms": 3e-12,  # 2.3e-13
+        "stroke2_peak": 5e-12,  # 4.6e-13
+        "energy_dissipated": 1.2e-11,  # 1.2e-12
+    }
+    for key, rel in tolerance.items():
+        assert got[key] == pytest.approx(want[key], rel=rel), key
 
 
 @pytest.mark.parametrize("model", list(DAMPERS))
