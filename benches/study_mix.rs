@@ -6,7 +6,8 @@
 //! (16 kp values × 4 kd values × 4 replicates) of 1 s at dt = 1e-4 on the
 //! reference plant; throughput counts RK4 steps of run.dt.
 //!
-//! Run: cargo bench --bench study_mix [-- ROUNDS [FILTER]]
+//! Run: cargo bench --bench study_mix [-- ROUNDS [FILTER]] (FILTER: a
+//! substring of the row names; the reference row runs whatever it is)
 //! (MRSWEEP_ISA=avx2 or portable forces a lower lane variant; see rust/lanes.rs.)
 
 use std::hint::black_box;
@@ -231,9 +232,13 @@ fn main() {
         .collect();
     let rounds: usize = args.first().and_then(|a| a.parse().ok()).unwrap_or(5);
     let filter = args.get(1).cloned().unwrap_or_default();
+    // The reference row (the first: viscous PID, harmonic) always runs, so
+    // a filtered run's ratios are still side by side with it.
     let rows: Vec<Row> = rows()
         .into_iter()
-        .filter(|r| r.name.contains(&filter))
+        .enumerate()
+        .filter(|(i, r)| *i == 0 || r.name.contains(&filter))
+        .map(|(_, r)| r)
         .collect();
     let inputs: Vec<_> = rows.iter().map(columns).collect();
     let mut rates: Vec<Vec<f64>> = vec![Vec::new(); rows.len()];

@@ -489,6 +489,7 @@ pub struct BoucWenConsts<R: Real> {
     alpha_a: R,
     alpha_b: R,
     neg_gamma: R,
+    gamma: R,
     beta: R,
     a: R,
     n_minus_1: R,
@@ -511,6 +512,7 @@ impl<R: Real> BoucWenConsts<R> {
             alpha_a: R::from_fn(|l| bw(l).alpha_a),
             alpha_b: R::from_fn(|l| bw(l).alpha_b),
             neg_gamma: R::from_fn(|l| -bw(l).gamma),
+            gamma: R::from_fn(|l| bw(l).gamma),
             beta: R::from_fn(|l| bw(l).beta),
             a: R::from_fn(|l| bw(l).a),
             n_minus_1: R::from_fn(|l| bw(l).n - 1.0),
@@ -534,11 +536,42 @@ impl<R: Real> BoucWenConsts<R> {
         }
     }
 
+    /// dz/dφ at z, with −γ·sgn(Δφ) given.
+    #[inline(always)]
+    fn z_slope(&self, power: BwPower, neg_gamma_s: R, z: R) -> R {
+        let (zz, zn) = self.powers(power, z);
+        neg_gamma_s.mul_add(zz, self.a - self.beta * zn)
+    }
+
+    /// One RK4 step of dz/dφ from z by h (per lane).
+    #[inline(always)]
+    fn z_rk4_step(&self, power: BwPower, neg_gamma_s: R, z: R, h: R) -> R {
+        let half = h * R::splat(0.5);
+        let sixth = h * R::splat(1.0 / 6.0);
+        let two = R::splat(2.0);
+        let k1 = self.z_slope(power, neg_gamma_s, z);
+        let k2 = self.z_slope(power, neg_gamma_s, half.mul_add(k1, z));
+        let k3 = self.z_slope(power, neg_gamma_s, half.mul_add(k2, z));
+        let k4 = self.z_slope(power, neg_gamma_s, h.mul_add(k3, z));
+        sixth.mul_add(((k1 + two * k2) + two * k3) + k4, z)
+    }
+
     /// Z(z0, Δφ): z after the relative displacement Δφ = Δ(x − y), the
     /// solution of dz/dφ = A − β·|z|^n − γ·sgn(Δφ)·z·|z|^(n−1) by RK4 in φ,
     /// in each lane's own number of steps (module doc). Δφ = 0 returns z0.
+    ///
+    /// No closures here: a closure is compiled outside the lanes' target
+    /// features, and its vector operations would not inline (each one a
+    /// call: this update ran at a third of its speed).
     #[inline(always)]
     pub fn advance_z(&self, power: BwPower, z0: R, dphi: R) -> R {
+        // An RK4 step's first stage is where z was taken (Δφ = +0 in every
+        // lane): RK4 by h = 0 would return z0 too (z is finite and never
+        // −0 in a run that has not diverged).
+        let zero = R::splat(0.0);
+        if R::all(dphi.eq(zero)) {
+            return z0;
+        }
         let zhat = z0.abs().max(self.z_bound);
         let lip = match power {
             BwPower::Two => self.n_beta_gamma * zhat,
@@ -546,35 +579,35 @@ impl<R: Real> BoucWenConsts<R> {
             BwPower::General => self.n_beta_gamma * zhat.powf(self.n_minus_1),
         };
         let want = dphi.abs() * lip * R::splat(1.0 / Z_STEP_LIP);
+        // −γ·sgn(Δφ), the sign of the stroke over the stage.
+        let neg_gamma_s = R::select(dphi.lt(zero), self.gamma, self.neg_gamma);
+        // Each lane's own count; the common case, one step in every lane,
+        // skips the count loop (h = Δφ / 1 = Δφ exactly; NaN fails the test
+        // and takes one step in the loop).
         let mut steps = [1usize; crate::real::LANES];
         let mut most = 1;
-        for (l, m) in steps.iter_mut().enumerate().take(R::WIDTH) {
-            let q = want.lane(l);
-            // NaN (a run already lost) takes one step and stays NaN.
-            *m = if q > 1.0 {
-                (q.ceil() as usize).min(MAX_Z_STEPS)
-            } else {
-                1
-            };
-            most = most.max(*m);
+        let mut h = dphi;
+        if !R::all(want.le(R::splat(1.0))) {
+            for (l, m) in steps.iter_mut().enumerate().take(R::WIDTH) {
+                let q = want.lane(l);
+                // NaN (a run already lost) takes one step and stays NaN.
+                *m = if q > 1.0 {
+                    (q.ceil() as usize).min(MAX_Z_STEPS)
+                } else {
+                    1
+                };
+                most = most.max(*m);
+            }
+            let mut hs = [0.0; crate::real::LANES];
+            for l in 0..R::WIDTH {
+                hs[l] = dphi.lane(l) / steps[l] as f64;
+            }
+            h = R::from_fn(|l| hs[l]);
         }
-        let h = R::from_fn(|l| dphi.lane(l) / steps[l] as f64);
-        // −γ·sgn(Δφ), the sign of the stroke over the stage.
-        let neg_gamma_s = R::select(dphi.lt(R::splat(0.0)), -self.neg_gamma, self.neg_gamma);
-        let slope = |z: R| {
-            let (zz, zn) = self.powers(power, z);
-            neg_gamma_s.mul_add(zz, self.a - self.beta * zn)
-        };
-        let half = h * R::splat(0.5);
-        let sixth = h * R::splat(1.0 / 6.0);
-        let two = R::splat(2.0);
+        // A block loops to its largest count, the other lanes held.
         let mut z = z0;
         for i in 0..most {
-            let k1 = slope(z);
-            let k2 = slope(half.mul_add(k1, z));
-            let k3 = slope(half.mul_add(k2, z));
-            let k4 = slope(h.mul_add(k3, z));
-            let next = sixth.mul_add(((k1 + two * k2) + two * k3) + k4, z);
+            let next = self.z_rk4_step(power, neg_gamma_s, z, h);
             z = if most == 1 {
                 next
             } else {
