@@ -581,40 +581,34 @@ impl<R: Real> BoucWenConsts<R> {
         let want = dphi.abs() * lip * R::splat(1.0 / Z_STEP_LIP);
         // −γ·sgn(Δφ), the sign of the stroke over the stage.
         let neg_gamma_s = R::select(dphi.lt(zero), self.gamma, self.neg_gamma);
-        // Each lane's own count; the common case, one step in every lane,
-        // skips the count loop (h = Δφ / 1 = Δφ exactly; NaN fails the test
-        // and takes one step in the loop).
-        let mut steps = [1usize; crate::real::LANES];
-        let mut most = 1;
-        let mut h = dphi;
-        if !R::all(want.le(R::splat(1.0))) {
-            for (l, m) in steps.iter_mut().enumerate().take(R::WIDTH) {
-                let q = want.lane(l);
-                // NaN (a run already lost) takes one step and stays NaN.
-                *m = if q > 1.0 {
-                    (q.ceil() as usize).min(MAX_Z_STEPS)
-                } else {
-                    1
-                };
-                most = most.max(*m);
-            }
-            let mut hs = [0.0; crate::real::LANES];
-            for l in 0..R::WIDTH {
-                hs[l] = dphi.lane(l) / steps[l] as f64;
-            }
-            h = R::from_fn(|l| hs[l]);
-        }
-        // A block loops to its largest count, the other lanes held.
+        // Each lane's own count m = min(⌈want⌉, MAX_Z_STEPS), at least 1
+        // (NaN, a run already lost: 1, and it stays NaN), formed in the
+        // lanes: ⌈q⌉ of 1 < q ≤ MAX_Z_STEPS is q rounded to an integer by
+        // adding and taking away 2^52, plus 1 where that fell below q. The
+        // common case, one step in every lane, skips it (h = Δφ / 1 = Δφ).
+        let one = R::splat(1.0);
+        let (h, m) = if R::all(want.le(one)) {
+            (dphi, one)
+        } else {
+            let cap = R::splat(MAX_Z_STEPS as f64);
+            let q = R::select(want.gt(cap), cap, want);
+            let two52 = R::splat(4_503_599_627_370_496.0);
+            let r = (q + two52) - two52;
+            let m = R::select(want.gt(one), R::select(r.lt(q), r + one, r), one);
+            (dphi / m, m)
+        };
+        // A block loops to its largest count, the other lanes held (the
+        // first step moves every lane).
         let mut z = z0;
-        for i in 0..most {
+        let mut taken = zero;
+        loop {
             let next = self.z_rk4_step(power, neg_gamma_s, z, h);
-            z = if most == 1 {
-                next
-            } else {
-                R::select(R::mask_from_fn(|l| i < steps[l]), next, z)
-            };
+            z = R::select(taken.lt(m), next, z);
+            taken = taken + one;
+            if R::all(taken.ge(m)) {
+                return z;
+            }
         }
-        z
     }
 
     /// Spencer et al.'s equations (module documentation): force and
@@ -943,6 +937,67 @@ mod tests {
         assert_eq!(key(unknown), "damper.preset");
         let d = Damper::from_params(&Params::new().with_opt("damper.model", "bouc-wen")).unwrap();
         assert_eq!((d.cmd_min, d.cmd_max), (0.0, 2.25));
+    }
+
+    /// The z update against a plain scalar RK4 in φ whose step count is
+    /// written with `f64::ceil` (`(⌈want⌉ as usize).min(MAX_Z_STEPS)`),
+    /// bit for bit, at counts just below, at and above integers, past the
+    /// cap, at Δφ = 0 and NaN, in 16-lane blocks whose lanes need different
+    /// counts (the held lanes) and one lane at a time.
+    #[test]
+    fn z_update_takes_the_ceiling_count_of_steps_in_phi_in_every_lane() {
+        use crate::real::Lanes;
+        let bw = BoucWen::spencer1997();
+        let power = BwPower::of(bw.n);
+        assert_eq!(power, BwPower::Two);
+        let lip_of = |z0: f64| bw.n * (bw.beta + bw.gamma) * z0.abs().max(bw.z_bound());
+        let reference = |z0: f64, dphi: f64| -> f64 {
+            let want = dphi.abs() * lip_of(z0);
+            let m = if want > 1.0 {
+                (want.ceil() as usize).min(MAX_Z_STEPS)
+            } else {
+                1
+            };
+            let h = dphi / m as f64;
+            let g = if dphi < 0.0 { bw.gamma } else { -bw.gamma };
+            let f = |z: f64| g.mul_add(z * z.abs(), bw.a - bw.beta * (z * z));
+            let mut z = z0;
+            for _ in 0..m {
+                let k1 = f(z);
+                let k2 = f((h * 0.5).mul_add(k1, z));
+                let k3 = f((h * 0.5).mul_add(k2, z));
+                let k4 = f(h.mul_add(k3, z));
+                z = (h * (1.0 / 6.0)).mul_add(((k1 + 2.0 * k2) + 2.0 * k3) + k4, z);
+            }
+            z
+        };
+        let zb = bw.z_bound();
+        let mut cases = vec![(0.3 * zb, 0.0), (-0.5 * zb, f64::NAN), (zb, 1e300)];
+        for z0 in [0.0, 0.7 * zb, -zb, 1.5 * zb] {
+            for k in [0.25, 1.0, 2.0, 3.0, 7.0, 4095.0, 4096.0, 4097.0, 1e6] {
+                let d = k / lip_of(z0);
+                for dphi in [d, d.next_up(), d.next_down(), 1.5 * d] {
+                    cases.push((z0, dphi));
+                    cases.push((z0, -dphi));
+                }
+            }
+        }
+        while cases.len() % 16 != 0 {
+            cases.push((0.0, 1e-9));
+        }
+        let c1 = BoucWenConsts::<f64>::gather(|_| &bw);
+        let c16 = BoucWenConsts::<Lanes<16>>::gather(|_| &bw);
+        for block in cases.chunks(16) {
+            let z0 = Lanes::<16>::from_fn(|l| block[l].0);
+            let dphi = Lanes::<16>::from_fn(|l| block[l].1);
+            let got = c16.advance_z(power, z0, dphi);
+            for (l, &(z0, dphi)) in block.iter().enumerate() {
+                let want = reference(z0, dphi);
+                let one = c1.advance_z(power, z0, dphi);
+                assert_eq!(one.to_bits(), want.to_bits(), "z0 {z0}, dphi {dphi}");
+                assert_eq!(got.lane(l).to_bits(), want.to_bits(), "lane {l}");
+            }
+        }
     }
 
     #[test]
