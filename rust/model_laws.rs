@@ -302,13 +302,23 @@ impl<R: Real> ModelConsts<R> {
         );
         let lyapunov = R::select((-xpb * lyap_force).gt(zero), r.hi, r.off);
         // Force tracking: the desired force through the damper's inverse.
-        let (optimal, friction) = if r.viscous {
+        // An inverse no lane of the block uses is skipped (the result is the
+        // same: the final select does not read it).
+        let (optimal, friction) = if r.viscous || R::all(!self.tracking) {
             (optimal, friction)
         } else {
             let signed = R::select(ds.lt(zero), -f_fric, f_fric);
             let d = &self.damper;
-            let inv_opt = d.inverse(f_opt, stroke, ds, m.bw, self.decay);
-            let inv_fric = d.inverse(signed, stroke, ds, m.bw, self.decay);
+            let inv_opt = if R::all(!self.optimal) {
+                optimal
+            } else {
+                d.inverse(f_opt, stroke, ds, m.bw, self.decay)
+            };
+            let inv_fric = if R::all(self.optimal | self.lyapunov) {
+                friction
+            } else {
+                d.inverse(signed, stroke, ds, m.bw, self.decay)
+            };
             (
                 R::select(self.tracking, inv_opt, optimal),
                 R::select(self.tracking, inv_fric, friction),
