@@ -4,7 +4,8 @@
 //! in one process: rounds alternate over the rows, each row's median and
 //! per-round range are reported. Every row is one chunk of 256 scenarios
 //! (16 kp values × 4 kd values × 4 replicates) of 1 s at dt = 1e-4 on the
-//! reference plant; throughput counts RK4 steps of run.dt.
+//! reference plant; throughput counts RK4 steps of run.dt, per wall second
+//! and (on Linux) per CPU second of the measuring thread.
 //!
 //! Run: cargo bench --bench study_mix [-- ROUNDS [FILTER]] (FILTER: a
 //! substring of the row names; the reference row runs whatever it is)
@@ -225,6 +226,18 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
+/// CPU time this thread has run (ns), from Linux's schedstat: a row's rate
+/// per CPU second is what the other agents' load leaves alone (wall time
+/// counts the time the row waited for a core). None elsewhere.
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -242,6 +255,7 @@ fn main() {
         .collect();
     let inputs: Vec<_> = rows.iter().map(columns).collect();
     let mut rates: Vec<Vec<f64>> = vec![Vec::new(); rows.len()];
+    let mut cpu_rates: Vec<Vec<f64>> = vec![Vec::new(); rows.len()];
     for _ in 0..rounds {
         for (i, row) in rows.iter().enumerate() {
             let (gain, kd, seeds) = &inputs[i];
@@ -249,10 +263,14 @@ fn main() {
             if row.swept == "controller.kp" {
                 cols.push(("controller.kd", kd));
             }
+            let cpu0 = thread_cpu_ns();
             let t = Instant::now();
             let out = run_batch(black_box(&row.params), &cols, seeds).unwrap();
             let secs = t.elapsed().as_secs_f64();
             rates[i].push(out.steps as f64 / secs / 1e6);
+            if let (Some(a), Some(b)) = (cpu0, thread_cpu_ns()) {
+                cpu_rates[i].push(out.steps as f64 / ((b - a) as f64 * 1e-9) / 1e6);
+            }
         }
     }
     let median = |v: &[f64]| {
@@ -261,6 +279,11 @@ fn main() {
         s[s.len() / 2]
     };
     let reference = rates.first().map(|r| median(r)).unwrap_or(f64::NAN);
+    let cpu_reference = cpu_rates
+        .first()
+        .filter(|r| !r.is_empty())
+        .map(|r| median(r))
+        .unwrap_or(f64::NAN);
     println!(
         "study mix: {} rounds, {} scenarios x 10,000 steps per row; CPU {}; lane variant {}",
         rounds,
@@ -269,22 +292,25 @@ fn main() {
         mrsweep::lanes::isa_in_use()
     );
     println!();
-    println!("| law | damper | disturbance | M steps/s (median) | per-round range | vs viscous-PID harmonic |");
-    println!("|---|---|---|---|---|---|");
-    for (row, r) in rows.iter().zip(&rates) {
+    println!("| law | damper | disturbance | M steps/s (median) | per-round range | vs viscous-PID harmonic | per CPU second: M steps/s | vs viscous-PID harmonic |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for ((row, r), c) in rows.iter().zip(&rates).zip(&cpu_rates) {
         let m = median(r);
+        let cm = if c.is_empty() { f64::NAN } else { median(c) };
         let lo = r.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = r.iter().copied().fold(0.0, f64::max);
         let cells: Vec<&str> = row.name.split(" | ").collect();
         println!(
-            "| {} | {} | {} | {:.1} | {:.1}–{:.1} | {:.2} |",
+            "| {} | {} | {} | {:.1} | {:.1}–{:.1} | {:.2} | {:.1} | {:.2} |",
             cells[0],
             cells[1],
             cells[2],
             m,
             lo,
             hi,
-            m / reference
+            m / reference,
+            cm,
+            cm / cpu_reference
         );
     }
 }
