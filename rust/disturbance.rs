@@ -103,9 +103,9 @@
 //! (ω_max·H)^16·(43.07)²/16! ≤ 2.5e-16 of Σ a_i, below the rounding bound of
 //! summing the components directly. Otherwise D = 1: every sample is a node.
 //! Measured against a double-double direct sum (`disturbance_tests.rs`,
-//! `band_noise_fill_is_as_accurate_as_direct_summation`): 0.6-1.3e-15 of the
-//! peak, as f64 direct summation (0.7-1.4e-15) and the per-sample recurrence
-//! (0.7-2.8e-15). The cost per sample no longer grows with the component
+//! `band_noise_fill_is_as_accurate_as_direct_summation`), at D > 1:
+//! 0.6-1.3e-15 of the peak, as f64 direct summation (0.7-1.4e-15) and the
+//! per-sample recurrence (0.7-2.8e-15). The cost per sample no longer grows with the component
 //! count: ≈ 0.05 ms per 2,049-sample block of the study's 256-component
 //! 0.5-40 Hz band at step 1e-4 s (D = 16), against ≈ 0.22 ms before (one
 //! core, AVX-512, by CPU time).
