@@ -378,53 +378,98 @@ impl<R: Real> ForceSamples<R> {
     }
 }
 
-/// The signals of the force and standards' metrics over the steps of the
-/// current block, kept so their filters and sums run as a loop of their own
-/// after the block (the step loop's registers stay with the physics; the
-/// operations, hence the bits, are the same as point by point).
+/// Steps of signals [`Deferred`] keeps before its loop runs: small enough
+/// that the buffers stay in the L1/L2 caches (13 signals × 32 steps × 128 B
+/// = 53 KB for 16 lanes).
+const DEFER: usize = 32;
+
+/// The per-step signals of every metric over the last few steps, kept so
+/// the metrics' sums, and the standards' filters, run as a loop of their own
+/// after the physics (the step loop's registers stay with the physics: it
+/// only stores what the metrics read). Each lane's sums see the same points
+/// in the same order with the same operations as point by point, so the
+/// bits are those of recording in the step loop.
 struct Deferred<R: Real> {
     /// Step index of the first kept point, and how many are kept.
     from: usize,
     len: usize,
-    a2: Vec<R>,
-    v2: Vec<R>,
-    f1: Vec<R>,
-    /// The applied force and its quadrature (empty without a force: zero).
-    force: Vec<R>,
-    force_q: Vec<R>,
+    z0: [R; DEFER],
+    z1: [R; DEFER],
+    z2: [R; DEFER],
+    v2: [R; DEFER],
+    a2: [R; DEFER],
+    f2: [R; DEFER],
+    /// Damper force times stroke rate.
+    power: [R; DEFER],
+    cmd: [R; DEFER],
+    lifted: [R::Mask; DEFER],
+    f1: [R; DEFER],
+    /// The applied force and its quadrature (unused without a force: zero).
+    force: [R; DEFER],
+    force_q: [R; DEFER],
+}
+
+/// One step's signals for [`Deferred::push`].
+struct StepSignals<R: Real> {
+    z0: R,
+    z1: R,
+    z2: R,
+    v2: R,
+    a2: R,
+    f2: R,
+    power: R,
+    cmd: R,
+    lifted: R::Mask,
+    f1: R,
+    force: Option<(R, R)>,
 }
 
 impl<R: Real> Deferred<R> {
-    /// Room for one block of steps (and the last step's point).
-    fn new(has_force: bool) -> Self {
-        let n = BLOCK + 1;
+    fn new() -> Box<Self> {
         let zero = R::splat(0.0);
-        Deferred {
+        Box::new(Deferred {
             from: 0,
             len: 0,
-            a2: vec![zero; n],
-            v2: vec![zero; n],
-            f1: vec![zero; n],
-            force: vec![zero; if has_force { n } else { 0 }],
-            force_q: vec![zero; if has_force { n } else { 0 }],
-        }
+            z0: [zero; DEFER],
+            z1: [zero; DEFER],
+            z2: [zero; DEFER],
+            v2: [zero; DEFER],
+            a2: [zero; DEFER],
+            f2: [zero; DEFER],
+            power: [zero; DEFER],
+            cmd: [zero; DEFER],
+            lifted: [R::mask(false); DEFER],
+            f1: [zero; DEFER],
+            force: [zero; DEFER],
+            force_q: [zero; DEFER],
+        })
     }
 
+    /// Keeps one step's signals; true when the buffers are full (flush now).
     #[inline(always)]
-    fn push(&mut self, a2: R, v2: R, f1: R, force: Option<(R, R)>) {
+    fn push(&mut self, p: StepSignals<R>) -> bool {
         let i = self.len;
-        self.a2[i] = a2;
-        self.v2[i] = v2;
-        self.f1[i] = f1;
-        if let Some((f, q)) = force {
+        self.z0[i] = p.z0;
+        self.z1[i] = p.z1;
+        self.z2[i] = p.z2;
+        self.v2[i] = p.v2;
+        self.a2[i] = p.a2;
+        self.f2[i] = p.f2;
+        self.power[i] = p.power;
+        self.cmd[i] = p.cmd;
+        self.lifted[i] = p.lifted;
+        self.f1[i] = p.f1;
+        if let Some((f, q)) = p.force {
             self.force[i] = f;
             self.force_q[i] = q;
         }
         self.len = i + 1;
+        self.len == DEFER
     }
 
-    /// Runs the kept points through the filters into `acc` (those in the
-    /// metric window, from step `first`) and empties the buffers.
+    /// Runs the kept points through the filters and into `acc` (those in
+    /// the metric window, from step `first`) and empties the buffers; `range`:
+    /// the command's limits (a point at either is saturated).
     #[inline(always)]
     fn flush(
         &mut self,
@@ -432,37 +477,53 @@ impl<R: Real> Deferred<R> {
         acc: &mut Accumulator<R>,
         first: usize,
         standards: bool,
+        range: (R, R),
     ) {
         let zero = R::splat(0.0);
-        let forced = !self.force.is_empty();
         let off = Weighted {
             a_wk: zero,
             a_wd: zero,
             v_band: zero,
         };
-        for i in 0..self.len {
+        let len = self.len.min(DEFER);
+        // The filters run from t = 0 (their transient is over when the
+        // window opens), the sums from `first`.
+        let mut f = *filters;
+        let skip = first.saturating_sub(self.from).min(len);
+        for i in 0..skip {
+            if standards {
+                f.step(self.a2[i], self.v2[i]);
+            }
+        }
+        for i in skip..len {
+            let cmd = self.cmd[i];
+            acc.record(&Point {
+                z0: self.z0[i],
+                z1: self.z1[i],
+                z2: self.z2[i],
+                v2: self.v2[i],
+                a2: self.a2[i],
+                f2: self.f2[i],
+                damper_power: self.power[i],
+                cmd,
+                saturated: cmd.le(range.0) | cmd.ge(range.1),
+                lifted: self.lifted[i],
+            });
             let weighted: Weighted<R> = if standards {
-                filters.step(self.a2[i], self.v2[i])
+                f.step(self.a2[i], self.v2[i])
             } else {
                 off
             };
-            let k = self.from + i;
-            if k >= first {
-                let (force, force_q) = if forced {
-                    (self.force[i], self.force_q[i])
-                } else {
-                    (zero, zero)
-                };
-                acc.record_standards(&StandardsPoint {
-                    f1: self.f1[i],
-                    force,
-                    force_q,
-                    weighted,
-                    step: k as f64,
-                });
-            }
+            acc.record_standards(&StandardsPoint {
+                f1: self.f1[i],
+                force: self.force[i],
+                force_q: self.force_q[i],
+                weighted,
+                step: (self.from + i) as f64,
+            });
         }
-        self.from += self.len;
+        *filters = f;
+        self.from += len;
         self.len = 0;
     }
 }
@@ -564,8 +625,9 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
     let has_force = s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
-    let mut deferred = Deferred::<R>::new(has_force);
+    let mut deferred = Deferred::<R>::new();
     let standards = s0.metrics.standards;
+    let range = (law.range.lo, law.range.hi);
     // Step at which each lane diverged (0: not yet), as f64 so the check
     // stays a select; a diverged lane computes on, its result dropped.
     let mut diverged_step = zero;
@@ -573,9 +635,6 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
     let mut block_start = 0usize;
 
     for k in 0..=n {
-        if k % BLOCK == 0 && k > 0 {
-            deferred.flush(&mut filters, &mut acc, first_metric_step, standards);
-        }
         if k % BLOCK == 0 && k < n {
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
@@ -666,25 +725,21 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
             }
         }
         let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
-        deferred.push(
-            out.a2,
-            x[V2],
-            out.f1,
-            forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
-        );
-        if k >= first_metric_step {
-            acc.record(&Point {
-                z0,
-                z1: x[Z1],
-                z2: x[Z2],
-                v2: x[V2],
-                a2: out.a2,
-                f2: out.f2,
-                damper_power: out.damper_force * (x[V2] - x[V1]),
-                cmd,
-                saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
-                lifted: out.lifted,
-            });
+        let full = deferred.push(StepSignals {
+            z0,
+            z1: x[Z1],
+            z2: x[Z2],
+            v2: x[V2],
+            a2: out.a2,
+            f2: out.f2,
+            power: out.damper_force * (x[V2] - x[V1]),
+            cmd,
+            lifted: out.lifted,
+            f1: out.f1,
+            force: forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
+        });
+        if full {
+            deferred.flush(&mut filters, &mut acc, first_metric_step, standards, range);
         }
         if let Some((tr, every)) = trace.as_mut() {
             if k % *every == 0 {
@@ -750,7 +805,7 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
         }
     }
 
-    deferred.flush(&mut filters, &mut acc, first_metric_step, standards);
+    deferred.flush(&mut filters, &mut acc, first_metric_step, standards, range);
 
     (0..used)
         .map(|l| {

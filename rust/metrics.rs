@@ -222,13 +222,17 @@ struct Standards<R: Real> {
     ring_max: R,
     /// The standards' filtered metrics are kept (else only f1 and the demodulation).
     on: bool,
+    /// Some lane demodulates (a single-tone force): without one the sums
+    /// stay zero, so the block skips them.
+    demod: bool,
     settings: Vec<MetricSettings>,
 }
 
-/// Running maximum as a select; a NaN sample is skipped, as f64::max would.
+/// Running maximum as a select; a NaN sample is skipped, as f64::max would
+/// ([`Real::peak`]: one instruction in the SIMD variants).
 #[inline(always)]
 fn peak<R: Real>(current: R, sample: R) -> R {
-    R::select(sample.gt(current), sample, current)
+    current.peak(sample)
 }
 
 impl<R: Real> Accumulator<R> {
@@ -244,6 +248,7 @@ impl<R: Real> Accumulator<R> {
                 demod_to: R::from_fn(|l| all[l].demod_to),
                 ring: vec![R::splat(0.0); len],
                 on,
+                demod: all.iter().any(|s| s.demod_from < s.demod_to),
                 settings: all,
                 ..Standards::default()
             },
@@ -323,12 +328,14 @@ impl<R: Real> Standards<R> {
     fn record(&mut self, p: &StandardsPoint<R>) {
         self.f1_sq = p.f1.mul_add(p.f1, self.f1_sq);
         self.f1_peak = peak(self.f1_peak, p.f1.abs());
-        let k = R::splat(p.step);
-        let inside = k.ge(self.demod_from) & k.lt(self.demod_to);
-        let fq = p.force.mul_add(p.force, p.force_q * p.force_q);
-        self.dem_f = R::select(inside, p.f1.mul_add(p.force, self.dem_f), self.dem_f);
-        self.dem_q = R::select(inside, p.f1.mul_add(p.force_q, self.dem_q), self.dem_q);
-        self.dem_p = R::select(inside, self.dem_p + fq, self.dem_p);
+        if self.demod {
+            let k = R::splat(p.step);
+            let inside = k.ge(self.demod_from) & k.lt(self.demod_to);
+            let fq = p.force.mul_add(p.force, p.force_q * p.force_q);
+            self.dem_f = R::select(inside, p.f1.mul_add(p.force, self.dem_f), self.dem_f);
+            self.dem_q = R::select(inside, p.f1.mul_add(p.force_q, self.dem_q), self.dem_q);
+            self.dem_p = R::select(inside, self.dem_p + fq, self.dem_p);
+        }
         if !self.on {
             return;
         }

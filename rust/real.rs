@@ -47,6 +47,10 @@ pub trait Real:
     fn abs(self) -> Self;
     /// `f64::max` lane by lane (a NaN operand yields the other).
     fn max(self, o: Self) -> Self;
+    /// A running maximum's update: `sample` if `sample > self`, else `self`
+    /// (a NaN sample is skipped). One `maxpd(sample, self)` in the SIMD
+    /// variants, which is exactly this select.
+    fn peak(self, sample: Self) -> Self;
     /// `f64::clamp` lane by lane (NaN stays NaN).
     fn clamp(self, lo: f64, hi: f64) -> Self;
     /// [`clamp_to`] lane by lane: two selects, NaN maps to `lo`.
@@ -99,6 +103,10 @@ impl Real for f64 {
     #[inline(always)]
     fn max(self, o: Self) -> Self {
         f64::max(self, o)
+    }
+    #[inline(always)]
+    fn peak(self, sample: Self) -> Self {
+        crate::select::peak(self, sample)
     }
     #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
@@ -322,6 +330,10 @@ impl<const W: usize> Real for Lanes<W> {
     #[inline(always)]
     fn max(self, o: Self) -> Self {
         lanewise_map!(self, l, self.0[l].max(o.0[l]))
+    }
+    #[inline(always)]
+    fn peak(self, sample: Self) -> Self {
+        lanewise_map!(self, l, crate::select::peak(self.0[l], sample.0[l]))
     }
     #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {

@@ -195,6 +195,12 @@ impl Real for F64x16 {
         Self::select(o.eq(o), m, self)
     }
     #[inline(always)]
+    fn peak(self, sample: Self) -> Self {
+        // maxpd(a, b) = if a > b { a } else { b }: the running maximum's
+        // select in one instruction (NaN a or equal values give b).
+        z2!(sample, self, _mm512_max_pd)
+    }
+    #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
         let (lo, hi) = (Self::splat(lo), Self::splat(hi));
         let x = Self::select(self.lt(lo), lo, self);
@@ -444,6 +450,12 @@ impl Real for F64x8 {
         // maxpd(a, b) gives b when either is NaN; f64::max gives a when b is.
         let m = y2!(self, o, _mm256_max_pd);
         Self::select(o.eq(o), m, self)
+    }
+    #[inline(always)]
+    fn peak(self, sample: Self) -> Self {
+        // maxpd(a, b) = if a > b { a } else { b }: the running maximum's
+        // select in one instruction (NaN a or equal values give b).
+        y2!(sample, self, _mm256_max_pd)
     }
     #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
