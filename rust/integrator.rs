@@ -79,25 +79,30 @@ pub fn rk4_step<R: Real, const N: usize, S: Stage<R, N>>(
 ) {
     let half = R::splat(0.5 * h);
     let full = R::splat(h);
+    let two = R::splat(2.0);
     let mut tmp = *x;
-    let (mut k2, mut k3, mut k4) = (*x, *x, *x);
+    let mut k = *x;
+    // The weighted sum ((k1 + 2 k2) + 2 k3) + k4 is built as the stages
+    // come (the same operations in the same order), so only it and the
+    // latest stage are live, not k1..k3 (registers for the lane blocks).
     for i in 0..N {
         tmp[i] = half.mul_add(k1[i], x[i]);
     }
-    f.eval(&tmp, false, &mut k2);
+    f.eval(&tmp, false, &mut k);
+    let mut sum = *k1;
     for i in 0..N {
-        tmp[i] = half.mul_add(k2[i], x[i]);
+        sum[i] = k1[i] + two * k[i];
+        tmp[i] = half.mul_add(k[i], x[i]);
     }
-    f.eval(&tmp, false, &mut k3);
+    f.eval(&tmp, false, &mut k);
     for i in 0..N {
-        tmp[i] = full.mul_add(k3[i], x[i]);
+        sum[i] = sum[i] + two * k[i];
+        tmp[i] = full.mul_add(k[i], x[i]);
     }
-    f.eval(&tmp, true, &mut k4);
+    f.eval(&tmp, true, &mut k);
     let h6 = R::splat(h / 6.0);
-    let two = R::splat(2.0);
     for i in 0..N {
-        let sum = ((k1[i] + two * k2[i]) + two * k3[i]) + k4[i];
-        x[i] = h6.mul_add(sum, x[i]);
+        x[i] = h6.mul_add(sum[i] + k[i], x[i]);
     }
 }
 

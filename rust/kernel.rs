@@ -17,12 +17,14 @@ use crate::controller::{sensor_noise, LawConsts, Measurement, PidState};
 use crate::damper::{DamperKind, BW_PHI, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
 use crate::integrator::{rk4_step, Stage};
-use crate::metrics::{Accumulator, MetricSettings, Point, StandardsPoint, Status, N_METRICS};
+use crate::metrics::{
+    Accumulator, Block, MetricSettings, Point, StandardsBlock, Status, N_METRICS,
+};
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
 use crate::state::K_LAG;
-use crate::weighting::{Filters, Weighted};
+use crate::weighting::Filters;
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
 /// (and the damper's lag) or all (and Bouc–Wen's internal states or the MR
@@ -378,17 +380,17 @@ impl<R: Real> ForceSamples<R> {
     }
 }
 
-/// Steps of signals [`Deferred`] keeps before its loop runs: small enough
-/// that the buffers stay in the L1/L2 caches (13 signals × 32 steps × 128 B
-/// = 53 KB for 16 lanes).
+/// Steps of signals [`Deferred`] keeps before its passes run: small enough
+/// that the buffers stay in the L1/L2 caches (16 signals × 32 steps × 128 B
+/// = 64 KB for 16 lanes).
 const DEFER: usize = 32;
 
 /// The per-step signals of every metric over the last few steps, kept so
-/// the metrics' sums, and the standards' filters, run as a loop of their own
-/// after the physics (the step loop's registers stay with the physics: it
-/// only stores what the metrics read). Each lane's sums see the same points
-/// in the same order with the same operations as point by point, so the
-/// bits are those of recording in the step loop.
+/// the metrics' sums, and the standards' filters, run as passes of their
+/// own after the physics (the step loop's registers stay with the physics:
+/// it only stores what the metrics read). Each lane's sums see the same
+/// points in the same order with the same operations as point by point, so
+/// the bits are those of recording in the step loop.
 struct Deferred<R: Real> {
     /// Step index of the first kept point, and how many are kept.
     from: usize,
@@ -402,11 +404,16 @@ struct Deferred<R: Real> {
     /// Damper force times stroke rate.
     power: [R; DEFER],
     cmd: [R; DEFER],
+    saturated: [R::Mask; DEFER],
     lifted: [R::Mask; DEFER],
     f1: [R; DEFER],
-    /// The applied force and its quadrature (unused without a force: zero).
+    /// The applied force and its quadrature (zero without a force).
     force: [R; DEFER],
     force_q: [R; DEFER],
+    /// The weighted signals (filled by the flush).
+    a_wk: [R; DEFER],
+    a_wd: [R; DEFER],
+    v_band: [R; DEFER],
 }
 
 /// One step's signals for [`Deferred::push`].
@@ -427,6 +434,7 @@ struct StepSignals<R: Real> {
 impl<R: Real> Deferred<R> {
     fn new() -> Box<Self> {
         let zero = R::splat(0.0);
+        let no = R::mask(false);
         Box::new(Deferred {
             from: 0,
             len: 0,
@@ -438,26 +446,32 @@ impl<R: Real> Deferred<R> {
             f2: [zero; DEFER],
             power: [zero; DEFER],
             cmd: [zero; DEFER],
-            lifted: [R::mask(false); DEFER],
+            saturated: [no; DEFER],
+            lifted: [no; DEFER],
             f1: [zero; DEFER],
             force: [zero; DEFER],
             force_q: [zero; DEFER],
+            a_wk: [zero; DEFER],
+            a_wd: [zero; DEFER],
+            v_band: [zero; DEFER],
         })
     }
 
     /// Keeps one step's signals; true when the buffers are full (flush now).
     #[inline(always)]
-    fn push(&mut self, p: StepSignals<R>) -> bool {
+    fn push<const SUMS: bool>(&mut self, p: StepSignals<R>) -> bool {
         let i = self.len;
-        self.z0[i] = p.z0;
-        self.z1[i] = p.z1;
-        self.z2[i] = p.z2;
+        if SUMS {
+            self.z0[i] = p.z0;
+            self.z1[i] = p.z1;
+            self.z2[i] = p.z2;
+            self.f2[i] = p.f2;
+            self.power[i] = p.power;
+            self.cmd[i] = p.cmd;
+            self.lifted[i] = p.lifted;
+        }
         self.v2[i] = p.v2;
         self.a2[i] = p.a2;
-        self.f2[i] = p.f2;
-        self.power[i] = p.power;
-        self.cmd[i] = p.cmd;
-        self.lifted[i] = p.lifted;
         self.f1[i] = p.f1;
         if let Some((f, q)) = p.force {
             self.force[i] = f;
@@ -468,10 +482,10 @@ impl<R: Real> Deferred<R> {
     }
 
     /// Runs the kept points through the filters and into `acc` (those in
-    /// the metric window, from step `first`) and empties the buffers; `range`:
-    /// the command's limits (a point at either is saturated).
+    /// the metric window, from step `first`) and empties the buffers;
+    /// `range`: the command's limits (a point at either is saturated).
     #[inline(always)]
-    fn flush(
+    fn flush<const SUMS: bool>(
         &mut self,
         filters: &mut Filters<R>,
         acc: &mut Accumulator<R>,
@@ -479,50 +493,45 @@ impl<R: Real> Deferred<R> {
         standards: bool,
         range: (R, R),
     ) {
-        let zero = R::splat(0.0);
-        let off = Weighted {
-            a_wk: zero,
-            a_wd: zero,
-            v_band: zero,
-        };
         let len = self.len.min(DEFER);
         // The filters run from t = 0 (their transient is over when the
         // window opens), the sums from `first`.
-        let mut f = *filters;
-        let skip = first.saturating_sub(self.from).min(len);
-        for i in 0..skip {
-            if standards {
-                f.step(self.a2[i], self.v2[i]);
+        if standards {
+            filters.run(
+                &self.a2[..len],
+                &self.v2[..len],
+                &mut self.a_wk[..len],
+                &mut self.a_wd[..len],
+                &mut self.v_band[..len],
+            );
+        }
+        let at = first.saturating_sub(self.from).min(len);
+        if SUMS {
+            for i in at..len {
+                self.saturated[i] = self.cmd[i].le(range.0) | self.cmd[i].ge(range.1);
             }
-        }
-        for i in skip..len {
-            let cmd = self.cmd[i];
-            acc.record(&Point {
-                z0: self.z0[i],
-                z1: self.z1[i],
-                z2: self.z2[i],
-                v2: self.v2[i],
-                a2: self.a2[i],
-                f2: self.f2[i],
-                damper_power: self.power[i],
-                cmd,
-                saturated: cmd.le(range.0) | cmd.ge(range.1),
-                lifted: self.lifted[i],
-            });
-            let weighted: Weighted<R> = if standards {
-                f.step(self.a2[i], self.v2[i])
-            } else {
-                off
-            };
-            acc.record_standards(&StandardsPoint {
-                f1: self.f1[i],
-                force: self.force[i],
-                force_q: self.force_q[i],
-                weighted,
-                step: (self.from + i) as f64,
+            acc.record_block(&Block {
+                z0: &self.z0[at..len],
+                z1: &self.z1[at..len],
+                z2: &self.z2[at..len],
+                v2: &self.v2[at..len],
+                a2: &self.a2[at..len],
+                f2: &self.f2[at..len],
+                damper_power: &self.power[at..len],
+                cmd: &self.cmd[at..len],
+                saturated: &self.saturated[at..len],
+                lifted: &self.lifted[at..len],
             });
         }
-        *filters = f;
+        acc.record_standards_block(&StandardsBlock {
+            f1: &self.f1[at..len],
+            force: &self.force[at..len],
+            force_q: &self.force_q[at..len],
+            a_wk: &self.a_wk[at..len],
+            a_wd: &self.a_wd[at..len],
+            v_band: &self.v_band[at..len],
+            step: (self.from + at) as f64,
+        });
         self.from += len;
         self.len = 0;
     }
@@ -560,7 +569,13 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
 /// numbers), compiled apart so its loop reads the table directly; `SPRING`
 /// = false: no lane has an MR spring (its code path compiled out).
 #[inline(always)]
-pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
+pub fn run<
+    R: Real,
+    const N: usize,
+    const ONE_TABLE: bool,
+    const SPRING: bool,
+    const DEFER_SUMS: bool,
+>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
     mut trace: Option<(&mut Trace, usize)>,
@@ -725,7 +740,21 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
             }
         }
         let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
-        let full = deferred.push(StepSignals {
+        if !DEFER_SUMS && k >= first_metric_step {
+            acc.record(&Point {
+                z0,
+                z1: x[Z1],
+                z2: x[Z2],
+                v2: x[V2],
+                a2: out.a2,
+                f2: out.f2,
+                damper_power: out.damper_force * (x[V2] - x[V1]),
+                cmd,
+                saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
+                lifted: out.lifted,
+            });
+        }
+        let full = deferred.push::<DEFER_SUMS>(StepSignals {
             z0,
             z1: x[Z1],
             z2: x[Z2],
@@ -739,7 +768,13 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
             force: forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
         });
         if full {
-            deferred.flush(&mut filters, &mut acc, first_metric_step, standards, range);
+            deferred.flush::<DEFER_SUMS>(
+                &mut filters,
+                &mut acc,
+                first_metric_step,
+                standards,
+                range,
+            );
         }
         if let Some((tr, every)) = trace.as_mut() {
             if k % *every == 0 {
@@ -805,7 +840,7 @@ pub fn run<R: Real, const N: usize, const ONE_TABLE: bool, const SPRING: bool>(
         }
     }
 
-    deferred.flush(&mut filters, &mut acc, first_metric_step, standards, range);
+    deferred.flush::<DEFER_SUMS>(&mut filters, &mut acc, first_metric_step, standards, range);
 
     (0..used)
         .map(|l| {

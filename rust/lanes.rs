@@ -178,7 +178,7 @@ unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x16, N, ONE, SPRING>(block, tables, None)
+    kernel::run::<F64x16, N, ONE, SPRING, false>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -187,12 +187,12 @@ unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x8, N, ONE, SPRING>(block, tables, None)
+    kernel::run::<F64x8, N, ONE, SPRING, true>(block, tables, None)
 }
 
 fn run_portable<const N: usize, const ONE: bool, const SPRING: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<8>, N, ONE, SPRING>(block, tables, None)
+    kernel::run::<Lanes<8>, N, ONE, SPRING, true>(block, tables, None)
 }

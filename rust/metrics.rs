@@ -160,6 +160,36 @@ pub struct StandardsPoint<R: Real = f64> {
     pub step: f64,
 }
 
+/// Consecutive points' signals, one slice entry per point (every slice of
+/// one length), for [`Accumulator::record_block`].
+#[derive(Debug, Clone, Copy)]
+pub struct Block<'a, R: Real> {
+    pub z0: &'a [R],
+    pub z1: &'a [R],
+    pub z2: &'a [R],
+    pub v2: &'a [R],
+    pub a2: &'a [R],
+    pub f2: &'a [R],
+    pub damper_power: &'a [R],
+    pub cmd: &'a [R],
+    pub saturated: &'a [R::Mask],
+    pub lifted: &'a [R::Mask],
+}
+
+/// Consecutive points of the force and standards' metrics (as
+/// [`StandardsPoint`]); `step`: the first point's step index. The weighted
+/// slices are read only with the standards' metrics on.
+#[derive(Debug, Clone, Copy)]
+pub struct StandardsBlock<'a, R: Real> {
+    pub f1: &'a [R],
+    pub force: &'a [R],
+    pub force_q: &'a [R],
+    pub a_wk: &'a [R],
+    pub a_wd: &'a [R],
+    pub v_band: &'a [R],
+    pub step: f64,
+}
+
 /// What the metrics need to know of each lane beyond its points.
 #[derive(Debug, Clone, Copy)]
 pub struct MetricSettings {
@@ -182,6 +212,14 @@ pub struct MetricSettings {
 #[derive(Debug, Clone, Default)]
 pub struct Accumulator<R: Real> {
     count: u64,
+    sums: Sums<R>,
+    std: Standards<R>,
+}
+
+/// The running sums of the step loop's metrics (Copy: a block's pass keeps
+/// them in registers).
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums<R: Real> {
     z2_peak: R,
     z2_sq: R,
     z2_abs: R,
@@ -195,7 +233,6 @@ pub struct Accumulator<R: Real> {
     cmd_sum: R,
     saturated: R,
     lifted: R,
-    std: Standards<R>,
 }
 
 /// The sums of the force and standards' metrics.
@@ -256,30 +293,76 @@ impl<R: Real> Accumulator<R> {
         }
     }
 
+    /// One point of the metrics of the step loop's state (a one-point [`Block`]).
     #[inline(always)]
     pub fn record(&mut self, p: &Point<R>) {
-        self.count += 1;
-        let z2 = p.z2.abs();
-        self.z2_peak = peak(self.z2_peak, z2);
-        self.z2_sq = p.z2.mul_add(p.z2, self.z2_sq);
-        self.z2_abs = self.z2_abs + z2;
-        self.v2_sq = p.v2.mul_add(p.v2, self.v2_sq);
-        self.a2_sq = p.a2.mul_add(p.a2, self.a2_sq);
-        self.a2_peak = peak(self.a2_peak, p.a2.abs());
-        self.stroke_peak = peak(self.stroke_peak, (p.z2 - p.z1).abs());
-        self.z0_sq = p.z0.mul_add(p.z0, self.z0_sq);
-        self.f2_peak = peak(self.f2_peak, p.f2.abs());
-        self.energy = self.energy + p.damper_power;
-        self.cmd_sum = self.cmd_sum + p.cmd;
+        use std::slice::from_ref;
+        self.record_block(&Block {
+            z0: from_ref(&p.z0),
+            z1: from_ref(&p.z1),
+            z2: from_ref(&p.z2),
+            v2: from_ref(&p.v2),
+            a2: from_ref(&p.a2),
+            f2: from_ref(&p.f2),
+            damper_power: from_ref(&p.damper_power),
+            cmd: from_ref(&p.cmd),
+            saturated: from_ref(&p.saturated),
+            lifted: from_ref(&p.lifted),
+        });
+    }
+
+    /// Consecutive points, in order: the metrics' one copy of their sums.
+    /// The sums run in a few passes over the block, each keeping its few
+    /// running sums in registers (every sum still sees its points in order,
+    /// with the same operations: the bits of point by point).
+    #[inline(always)]
+    pub fn record_block(&mut self, b: &Block<R>) {
+        let n = b.z2.len();
+        self.count += n as u64;
+        let (z0s, z1s, z2s, v2s) = (&b.z0[..n], &b.z1[..n], &b.z2[..n], &b.v2[..n]);
+        let (a2s, f2s, pw, cmds) = (&b.a2[..n], &b.f2[..n], &b.damper_power[..n], &b.cmd[..n]);
+        let (sat, lift) = (&b.saturated[..n], &b.lifted[..n]);
+        let mut a = self.sums;
         let (one, zero) = (R::splat(1.0), R::splat(0.0));
-        self.saturated = self.saturated + R::select(p.saturated, one, zero);
-        self.lifted = self.lifted + R::select(p.lifted, one, zero);
+        for i in 0..n {
+            let (z2, v2, a2, z0) = (z2s[i], v2s[i], a2s[i], z0s[i]);
+            let z2a = z2.abs();
+            a.z2_peak = peak(a.z2_peak, z2a);
+            a.z2_sq = z2.mul_add(z2, a.z2_sq);
+            a.z2_abs = a.z2_abs + z2a;
+            a.v2_sq = v2.mul_add(v2, a.v2_sq);
+            a.a2_sq = a2.mul_add(a2, a.a2_sq);
+            a.a2_peak = peak(a.a2_peak, a2.abs());
+            a.stroke_peak = peak(a.stroke_peak, (z2 - z1s[i]).abs());
+            a.z0_sq = z0.mul_add(z0, a.z0_sq);
+            a.f2_peak = peak(a.f2_peak, f2s[i].abs());
+            a.energy = a.energy + pw[i];
+            a.cmd_sum = a.cmd_sum + cmds[i];
+            a.saturated = a.saturated + R::select(sat[i], one, zero);
+            a.lifted = a.lifted + R::select(lift[i], one, zero);
+        }
+        self.sums = a;
     }
 
     /// One point of the force and standards' metrics.
     #[inline(always)]
     pub fn record_standards(&mut self, p: &StandardsPoint<R>) {
-        self.std.record(p);
+        use std::slice::from_ref;
+        self.std.record_block(&StandardsBlock {
+            f1: from_ref(&p.f1),
+            force: from_ref(&p.force),
+            force_q: from_ref(&p.force_q),
+            a_wk: from_ref(&p.weighted.a_wk),
+            a_wd: from_ref(&p.weighted.a_wd),
+            v_band: from_ref(&p.weighted.v_band),
+            step: p.step,
+        });
+    }
+
+    /// Consecutive points of the force and standards' metrics, in order.
+    #[inline(always)]
+    pub fn record_standards_block(&mut self, b: &StandardsBlock<R>) {
+        self.std.record_block(b);
     }
 
     /// Lane l's sums.
@@ -306,58 +389,94 @@ impl<R: Real> Accumulator<R> {
                 settings: Some(set),
             },
             count: self.count,
-            z2_peak: self.z2_peak.lane(l),
-            z2_sq: self.z2_sq.lane(l),
-            z2_abs: self.z2_abs.lane(l),
-            v2_sq: self.v2_sq.lane(l),
-            a2_sq: self.a2_sq.lane(l),
-            a2_peak: self.a2_peak.lane(l),
-            stroke_peak: self.stroke_peak.lane(l),
-            z0_sq: self.z0_sq.lane(l),
-            f2_peak: self.f2_peak.lane(l),
-            energy: self.energy.lane(l),
-            cmd_sum: self.cmd_sum.lane(l),
-            saturated: self.saturated.lane(l) as u64,
-            lifted: self.lifted.lane(l) as u64,
+            z2_peak: self.sums.z2_peak.lane(l),
+            z2_sq: self.sums.z2_sq.lane(l),
+            z2_abs: self.sums.z2_abs.lane(l),
+            v2_sq: self.sums.v2_sq.lane(l),
+            a2_sq: self.sums.a2_sq.lane(l),
+            a2_peak: self.sums.a2_peak.lane(l),
+            stroke_peak: self.sums.stroke_peak.lane(l),
+            z0_sq: self.sums.z0_sq.lane(l),
+            f2_peak: self.sums.f2_peak.lane(l),
+            energy: self.sums.energy.lane(l),
+            cmd_sum: self.sums.cmd_sum.lane(l),
+            saturated: self.sums.saturated.lane(l) as u64,
+            lifted: self.sums.lifted.lane(l) as u64,
         }
     }
 }
 
 impl<R: Real> Standards<R> {
     #[inline(always)]
-    fn record(&mut self, p: &StandardsPoint<R>) {
-        self.f1_sq = p.f1.mul_add(p.f1, self.f1_sq);
-        self.f1_peak = peak(self.f1_peak, p.f1.abs());
+    fn record_block(&mut self, b: &StandardsBlock<R>) {
+        let n = b.f1.len();
+        let f1s = &b.f1[..n];
+        let (mut f1_sq, mut f1_peak) = (self.f1_sq, self.f1_peak);
+        if self.on {
+            let (vb, wd) = (&b.v_band[..n], &b.a_wd[..n]);
+            let (mut v_band_sq, mut wd_sq) = (self.v_band_sq, self.wd_sq);
+            for i in 0..n {
+                let f1 = f1s[i];
+                f1_sq = f1.mul_add(f1, f1_sq);
+                f1_peak = peak(f1_peak, f1.abs());
+                v_band_sq = vb[i].mul_add(vb[i], v_band_sq);
+                wd_sq = wd[i].mul_add(wd[i], wd_sq);
+            }
+            (self.v_band_sq, self.wd_sq) = (v_band_sq, wd_sq);
+        } else {
+            for &f1 in f1s {
+                f1_sq = f1.mul_add(f1, f1_sq);
+                f1_peak = peak(f1_peak, f1.abs());
+            }
+        }
+        (self.f1_sq, self.f1_peak) = (f1_sq, f1_peak);
         if self.demod {
-            let k = R::splat(p.step);
-            let inside = k.ge(self.demod_from) & k.lt(self.demod_to);
-            let fq = p.force.mul_add(p.force, p.force_q * p.force_q);
-            self.dem_f = R::select(inside, p.f1.mul_add(p.force, self.dem_f), self.dem_f);
-            self.dem_q = R::select(inside, p.f1.mul_add(p.force_q, self.dem_q), self.dem_q);
-            self.dem_p = R::select(inside, self.dem_p + fq, self.dem_p);
+            let (fs, qs) = (&b.force[..n], &b.force_q[..n]);
+            let (mut dem_f, mut dem_q, mut dem_p) = (self.dem_f, self.dem_q, self.dem_p);
+            for i in 0..n {
+                let (f1, force, force_q) = (f1s[i], fs[i], qs[i]);
+                let k = R::splat(b.step + i as f64);
+                let inside = k.ge(self.demod_from) & k.lt(self.demod_to);
+                let fq = force.mul_add(force, force_q * force_q);
+                dem_f = R::select(inside, f1.mul_add(force, dem_f), dem_f);
+                dem_q = R::select(inside, f1.mul_add(force_q, dem_q), dem_q);
+                dem_p = R::select(inside, dem_p + fq, dem_p);
+            }
+            (self.dem_f, self.dem_q, self.dem_p) = (dem_f, dem_q, dem_p);
         }
         if !self.on {
             return;
         }
-        let w = &p.weighted;
-        self.v_band_sq = w.v_band.mul_add(w.v_band, self.v_band_sq);
-        let wk2 = w.a_wk * w.a_wk;
-        self.wk_sq = self.wk_sq + wk2;
-        self.wd_sq = w.a_wd.mul_add(w.a_wd, self.wd_sq);
-        self.wk_4 = wk2.mul_add(wk2, self.wk_4);
-        self.wk_peak = peak(self.wk_peak, w.a_wk.abs());
-        // The running sum of the last ring.len() squares.
-        let old = self.ring[self.ring_at];
-        self.ring[self.ring_at] = wk2;
-        self.ring_at += 1;
-        if self.ring_at == self.ring.len() {
-            self.ring_at = 0;
+        let wk = &b.a_wk[..n];
+        let (mut wk_sq, mut wk_4, mut wk_peak) = (self.wk_sq, self.wk_4, self.wk_peak);
+        let (mut ring_sum, mut ring_max) = (self.ring_sum, self.ring_max);
+        let len = self.ring.len();
+        // The running sum of the last ring.len() squares, through the ring
+        // in runs that do not wrap; its maximum from the first full window.
+        let mut i = 0;
+        while i < n {
+            let at = self.ring_at;
+            let run = (n - i).min(len - at);
+            let ring = &mut self.ring[at..at + run];
+            let full = self.ring_filled >= len;
+            for (j, &a_wk) in wk[i..i + run].iter().enumerate() {
+                let wk2 = a_wk * a_wk;
+                wk_sq = wk_sq + wk2;
+                wk_4 = wk2.mul_add(wk2, wk_4);
+                wk_peak = peak(wk_peak, a_wk.abs());
+                let old = ring[j];
+                ring[j] = wk2;
+                ring_sum = (ring_sum + wk2) - old;
+                if full || self.ring_filled + j + 1 >= len {
+                    ring_max = peak(ring_max, ring_sum);
+                }
+            }
+            self.ring_filled += run;
+            self.ring_at = if at + run == len { 0 } else { at + run };
+            i += run;
         }
-        self.ring_sum = (self.ring_sum + wk2) - old;
-        self.ring_filled += 1;
-        if self.ring_filled >= self.ring.len() {
-            self.ring_max = peak(self.ring_max, self.ring_sum);
-        }
+        (self.wk_sq, self.wk_4, self.wk_peak) = (wk_sq, wk_4, wk_peak);
+        (self.ring_sum, self.ring_max) = (ring_sum, ring_max);
     }
 }
 

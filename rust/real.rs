@@ -450,6 +450,7 @@ mod tests {
         same(-a, &|l| -xs[l]);
         same(a.mul_add(b, c), &|l| xs[l].mul_add(b[l], c[l]));
         same(a.max(b), &|l| xs[l].max(b[l]));
+        same(a.peak(b), &|l| crate::select::peak(xs[l], b[l]));
         same(a.clamp(-1.0, 2.0), &|l| xs[l].clamp(-1.0, 2.0));
         same(a.clamp_to(b, c), &|l| clamp_to(xs[l], b[l], c[l]));
         same(a.tanh(), &|l| xs[l].tanh());

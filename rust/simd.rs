@@ -536,3 +536,66 @@ impl Real for F64x8 {
         unsafe { _mm256_movemask_pd(m.0[0]) == 0xf && _mm256_movemask_pd(m.0[1]) == 0xf }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::select::peak;
+
+    /// Running maxima (current, sample) where maxpd's operand rules matter:
+    /// NaN on either side, zeros of both signs, equal values.
+    const PAIRS: [(f64, f64); 16] = [
+        (1.0, 2.0),
+        (2.0, 1.0),
+        (0.0, -0.0),
+        (-0.0, 0.0),
+        (f64::NAN, 1.0),
+        (1.0, f64::NAN),
+        (f64::NAN, f64::NAN),
+        (3.0, 3.0),
+        (-1.0, f64::INFINITY),
+        (f64::INFINITY, -1.0),
+        (f64::NEG_INFINITY, -5.0),
+        (-5.0, f64::NEG_INFINITY),
+        (1e-300, -1e-300),
+        (-2.5, -2.5),
+        (7.0, -0.0),
+        (-0.0, -0.0),
+    ];
+
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn peaks_avx512() -> [f64; 16] {
+        let cur = F64x16::from_fn(|l| PAIRS[l].0);
+        let sample = F64x16::from_fn(|l| PAIRS[l].1);
+        cur.peak(sample).to_array()
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn peaks_avx2() -> [f64; 16] {
+        let mut out = [0.0; 16];
+        for half in 0..2 {
+            let cur = F64x8::from_fn(|l| PAIRS[8 * half + l].0);
+            let sample = F64x8::from_fn(|l| PAIRS[8 * half + l].1);
+            out[8 * half..8 * half + 8].copy_from_slice(&cur.peak(sample).to_array());
+        }
+        out
+    }
+
+    #[test]
+    fn peak_is_the_scalar_select_bit_for_bit() {
+        let want: Vec<u64> = PAIRS.iter().map(|&(c, s)| peak(c, s).to_bits()).collect();
+        let check = |got: [f64; 16], isa: &str| {
+            for (l, g) in got.iter().enumerate() {
+                assert_eq!(g.to_bits(), want[l], "{isa}: {:?}", PAIRS[l]);
+            }
+        };
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX-512F and FMA.
+            check(unsafe { peaks_avx512() }, "avx512");
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA.
+            check(unsafe { peaks_avx2() }, "avx2");
+        }
+    }
+}

@@ -287,6 +287,34 @@ impl<R: Real> Filters<R> {
         let v_band = self.v_lp.step(self.v_hp.step(v2));
         Weighted { a_wk, a_wd, v_band }
     }
+
+    /// [`Self::step`] over consecutive samples a2[i], v2[i] into a_wk[i],
+    /// a_wd[i], v_band[i]: the same operations per sample, run as three
+    /// passes (band limiting; the weightings; the velocity band) so each
+    /// keeps its few sections' states in registers.
+    #[inline(always)]
+    pub fn run(&mut self, a2: &[R], v2: &[R], a_wk: &mut [R], a_wd: &mut [R], v_band: &mut [R]) {
+        let n = a2.len();
+        let (a2, v2) = (&a2[..n], &v2[..n]);
+        let (a_wk, a_wd, v_band) = (&mut a_wk[..n], &mut a_wd[..n], &mut v_band[..n]);
+        let (mut hp, mut lp) = (self.band_hp, self.band_lp);
+        for i in 0..n {
+            a_wk[i] = lp.step(hp.step(a2[i]));
+        }
+        (self.band_hp, self.band_lp) = (hp, lp);
+        let (mut wk_t, mut wk_s, mut wd_t) = (self.wk_t, self.wk_s, self.wd_t);
+        for i in 0..n {
+            let band = a_wk[i];
+            a_wk[i] = wk_s.step(wk_t.step(band));
+            a_wd[i] = wd_t.step(band);
+        }
+        (self.wk_t, self.wk_s, self.wd_t) = (wk_t, wk_s, wd_t);
+        let (mut hp, mut lp) = (self.v_hp, self.v_lp);
+        for i in 0..n {
+            v_band[i] = lp.step(hp.step(v2[i]));
+        }
+        (self.v_hp, self.v_lp) = (hp, lp);
+    }
 }
 
 #[cfg(test)]
