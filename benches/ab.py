@@ -8,6 +8,8 @@ Each round runs, one after the other in fresh processes:
   kernel-new / kernel-base   _core.run_batch on the bench case (benches/bench.toml,
                              all 2,000 scenarios, S steps), one call, one core
   kernel-new-avx2            the same with MRSWEEP_ISA=avx2 (8-lane AVX2 variant)
+  kernel-new[-avx2]-std-off  both with metrics.standards = "off" (no ISO 2631-1 /
+                             ISO 10816 filters: nearer the C reference's work)
   c-ref-1t                   the C reference, one thread (MRSWEEP_PERF_REFERENCE)
   sweep-j1                   mrsweep.sweep(bench case, jobs=1) end to end (new only)
 and, for --paper-rounds of the rounds, `mrsweep run examples/paper.toml -j 2`
@@ -40,7 +42,10 @@ KERNEL = r"""
 import json, sys, time
 sys.path.insert(0, {benches!r})
 import peers
-cfg, bc = peers.load_bench({steps})
+top = peers.bench_toml({steps})
+if {standards!r} is not None:
+    top.setdefault("metrics", {{}})["standards"] = {standards!r}
+cfg, bc = peers.load_bench({steps}, top)
 run = peers.kernel_runner(cfg, cfg.n_scenarios)
 run()
 wall, cpu = [], []
@@ -156,10 +161,20 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--paper-rounds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=50_000)  # the bench case: 5 s at 1e-4
+    ap.add_argument(
+        "--no-standards-off-rows",
+        dest="standards_off_rows",
+        action="store_false",
+        help="skip the rows with metrics.standards = off",
+    )
     a = ap.parse_args()
     new_py = sys.executable
     benches = str(HERE)
-    k = KERNEL.format(benches=benches, steps=a.steps)
+    k = KERNEL.format(benches=benches, steps=a.steps, standards=None)
+    # The same kernel without the standards' filtered metrics (ISO 2631-1,
+    # ISO 10816): nearer the C reference's work (z2 peak/RMS/integral only),
+    # though still every other metric of the README's table.
+    k_off = KERNEL.format(benches=benches, steps=a.steps, standards="off")
     sw = SWEEP.format(benches=benches, steps=a.steps)
     exe, msg = c_reference(a.steps)
     if exe is None:
@@ -178,6 +193,9 @@ def main() -> int:
         add_kernel("kernel-new", py_json(new_py, k))
         add_kernel("kernel-base", py_json(a.baseline_python, k))
         add_kernel("kernel-new-avx2", py_json(new_py, k, {"MRSWEEP_ISA": "avx2"}))
+        if a.standards_off_rows:
+            add_kernel("kernel-new-std-off", py_json(new_py, k_off))
+            add_kernel("kernel-new-avx2-std-off", py_json(new_py, k_off, {"MRSWEEP_ISA": "avx2"}))
         if exe is not None:
             wall, cpu = c_sps(exe, 2000, a.steps)
             add("c-ref-1t", wall)
@@ -228,6 +246,14 @@ def main() -> int:
         print(
             f"| AVX2-forced kernel / C reference 1 thread (≥ 1.0), {clock} "
             f"| {ratio('kernel-new-avx2' + sfx, 'c-ref-1t' + sfx)} |"
+        )
+        print(
+            f"| AVX2-forced kernel, standards off / C reference 1 thread, {clock} "
+            f"| {ratio('kernel-new-avx2-std-off' + sfx, 'c-ref-1t' + sfx)} |"
+        )
+        print(
+            f"| kernel, standards off / before, {clock} "
+            f"| {ratio('kernel-new-std-off' + sfx, 'kernel-base' + sfx)} |"
         )
         print(
             f"| sweep(jobs=1) / its kernel (≥ 0.95), {clock} "
