@@ -47,6 +47,10 @@ pub trait Real:
     fn abs(self) -> Self;
     /// `f64::max` lane by lane (a NaN operand yields the other).
     fn max(self, o: Self) -> Self;
+    /// A running maximum's update: `sample` if `sample > self`, else `self`
+    /// (a NaN sample is skipped). One `maxpd(sample, self)` in the SIMD
+    /// variants, which is exactly this select.
+    fn peak(self, sample: Self) -> Self;
     /// `f64::clamp` lane by lane (NaN stays NaN).
     fn clamp(self, lo: f64, hi: f64) -> Self;
     /// [`clamp_to`] lane by lane: two selects, NaN maps to `lo`.
@@ -107,6 +111,10 @@ impl Real for f64 {
     #[inline(always)]
     fn max(self, o: Self) -> Self {
         f64::max(self, o)
+    }
+    #[inline(always)]
+    fn peak(self, sample: Self) -> Self {
+        crate::select::peak(self, sample)
     }
     #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
@@ -338,6 +346,10 @@ impl<const W: usize> Real for Lanes<W> {
         lanewise_map!(self, l, self.0[l].max(o.0[l]))
     }
     #[inline(always)]
+    fn peak(self, sample: Self) -> Self {
+        lanewise_map!(self, l, crate::select::peak(self.0[l], sample.0[l]))
+    }
+    #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
         lanewise_map!(self, l, self.0[l].clamp(lo, hi))
     }
@@ -452,6 +464,7 @@ mod tests {
         same(-a, &|l| -xs[l]);
         same(a.mul_add(b, c), &|l| xs[l].mul_add(b[l], c[l]));
         same(a.max(b), &|l| xs[l].max(b[l]));
+        same(a.peak(b), &|l| crate::select::peak(xs[l], b[l]));
         same(a.clamp(-1.0, 2.0), &|l| xs[l].clamp(-1.0, 2.0));
         same(a.clamp_to(b, c), &|l| clamp_to(xs[l], b[l], c[l]));
         same(a.tanh(), &|l| Real::tanh(xs[l]));
