@@ -305,7 +305,8 @@ impl<R: Real> ModelConsts<R> {
         );
         let lyapunov = R::select((-xpb * lyap_force).gt(zero), r.hi, r.off);
         // Force tracking: the desired force through the damper's inverse.
-        // (Skipped when no lane of the block tracks: the selects would drop it.)
+        // (Skipped when no lane of the block tracks: the selects would drop
+        // it; and each inverse when no lane of the block is of its law.)
         let (optimal, friction) = if r.viscous || !self.any_tracking {
             (optimal, friction)
         } else {
