@@ -311,8 +311,16 @@ impl<R: Real> ModelConsts<R> {
         } else {
             let signed = R::select(ds.lt(zero), -f_fric, f_fric);
             let d = &self.damper;
-            let inv_opt = d.inverse(f_opt, stroke, ds, m.bw, self.decay);
-            let inv_fric = d.inverse(signed, stroke, ds, m.bw, self.decay);
+            let inv_opt = if R::all(!self.optimal) {
+                optimal
+            } else {
+                d.inverse(f_opt, stroke, ds, m.bw, self.decay)
+            };
+            let inv_fric = if R::all(self.optimal | self.lyapunov) {
+                friction
+            } else {
+                d.inverse(signed, stroke, ds, m.bw, self.decay)
+            };
             (
                 R::select(self.tracking, inv_opt, optimal),
                 R::select(self.tracking, inv_fric, friction),
