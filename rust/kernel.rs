@@ -560,6 +560,19 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
     }
 }
 
+/// Whether `block` needs none of the step's optional machinery (see
+/// [`run`]'s `LEAN`): no measurement delay, sensor noise or a2 measurement,
+/// no force on m2, one sub-step.
+pub fn lean(block: &[&Scenario]) -> bool {
+    block.iter().all(|s| {
+        s.controller.delay_steps() == 0
+            && s.controller.sensor().0 <= 0.0
+            && !s.controller.needs_acceleration()
+            && !s.force.is_some()
+            && s.substeps == 1
+    })
+}
+
 /// Runs `block` (1..=R::WIDTH scenarios of one schedule, damper model and
 /// delay, `N` live state components; missing lanes repeat the last
 /// scenario, their results dropped); `tables`: whole-run base-motion
@@ -567,7 +580,11 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
 /// block by block); `trace`: record lane 0 every so many steps. `ONE_TABLE`:
 /// `tables` is one table for every lane (the commonest block, common random
 /// numbers), compiled apart so its loop reads the table directly; `SPRING`
-/// = false: no lane has an MR spring (its code path compiled out).
+/// = false: no lane has an MR spring (its code path compiled out). `LEAN`:
+/// the block needs none of the step's optional machinery — no measurement
+/// delay, sensor noise, a2 measurement, force on m2, sub-steps or trace
+/// ([`lean`]) — so those checks are compiled out (the operations that remain
+/// are the same, so are the bits).
 #[inline(always)]
 pub fn run<
     R: Real,
@@ -575,6 +592,7 @@ pub fn run<
     const ONE_TABLE: bool,
     const SPRING: bool,
     const DEFER_SUMS: bool,
+    const LEAN: bool,
 >(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
@@ -582,11 +600,15 @@ pub fn run<
 ) -> Vec<SimResult> {
     let used = block.len();
     assert!(used >= 1 && used <= R::WIDTH);
+    assert!(
+        !LEAN || (trace.is_none() && lean(block)),
+        "LEAN with a block that is not lean"
+    );
     let lane = |l: usize| block[l.min(used - 1)];
     let s0 = block[0];
     let dt = s0.dt;
     let n = s0.n_steps;
-    let subs = s0.substeps;
+    let subs = if LEAN { 1 } else { s0.substeps };
     let h = dt / subs as f64;
     let per_step = 2 * subs;
     let period = s0.controller.sample_period();
@@ -596,15 +618,17 @@ pub fn run<
         "SPRING = false with an MR spring"
     );
     let law = LawConsts::<R>::gather(|l| &lane(l).controller, period);
-    let bouc_wen = matches!(mount.damper.kind, DamperKind::BoucWen(_));
+    // (Bouc–Wen needs every state component: known at compile time.)
+    let bouc_wen =
+        N == crate::model::STATE_LEN && matches!(mount.damper.kind, DamperKind::BoucWen(_));
     let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
-    let needs_a2 = block.iter().any(|s| s.controller.needs_acceleration());
+    let needs_a2 = !LEAN && block.iter().any(|s| s.controller.needs_acceleration());
     // The delay line: one measurement per step.
-    let delay = s0.controller.delay_steps();
+    let delay = if LEAN { 0 } else { s0.controller.delay_steps() };
     let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
     let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
-    let noisy = sensors.iter().any(|s| s.0 > 0.0);
+    let noisy = !LEAN && sensors.iter().any(|s| s.0 > 0.0);
     let mut base = Base::<R>::new(lane, tables, per_step * BLOCK + 1);
     let one: &BaseTable = match tables {
         Some([t]) if ONE_TABLE => t,
@@ -638,7 +662,7 @@ pub fn run<
     let mut next_sample = 0usize;
     let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
-    let has_force = s0.force.is_some();
+    let has_force = !LEAN && s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
     let mut deferred = Deferred::<R>::new();
     let standards = s0.metrics.standards;
@@ -814,8 +838,10 @@ pub fn run<
                 kcmd,
             };
             rk4_step(&mut x, h, &k1s, &stage);
-            let s2 = x[Z2] - x[Z1];
-            mount.damper.end_substep(&mut x, s2);
+            if bouc_wen {
+                let s2 = x[Z2] - x[Z1];
+                mount.damper.end_substep(&mut x, s2);
+            }
         }
         // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
         // separate finiteness test.

@@ -144,16 +144,25 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
     // One table for every lane and no MR spring, the commonest block: a
     // loop of its own (see kernel::run).
-    let lean = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
+    let one = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
+    // Of those, the blocks that need none of the step's optional machinery
+    // (kernel::lean): a loop without those checks.
+    let lean = one && width < crate::model::STATE_LEN && kernel::lean(scenarios);
     macro_rules! widths {
         ($f:ident) => {
-            match (width, lean) {
-                (4, true) => $f::<4, true, false>(scenarios, tables),
-                (4, false) => $f::<4, false, true>(scenarios, tables),
-                (5, true) => $f::<5, true, false>(scenarios, tables),
-                (5, false) => $f::<5, false, true>(scenarios, tables),
-                (_, true) => $f::<{ crate::model::STATE_LEN }, true, false>(scenarios, tables),
-                (_, false) => $f::<{ crate::model::STATE_LEN }, false, true>(scenarios, tables),
+            match (width, one, lean) {
+                (4, true, true) => $f::<4, true, false, true>(scenarios, tables),
+                (4, true, false) => $f::<4, true, false, false>(scenarios, tables),
+                (4, false, _) => $f::<4, false, true, false>(scenarios, tables),
+                (5, true, true) => $f::<5, true, false, true>(scenarios, tables),
+                (5, true, false) => $f::<5, true, false, false>(scenarios, tables),
+                (5, false, _) => $f::<5, false, true, false>(scenarios, tables),
+                (_, true, _) => {
+                    $f::<{ crate::model::STATE_LEN }, true, false, false>(scenarios, tables)
+                }
+                (_, false, _) => {
+                    $f::<{ crate::model::STATE_LEN }, false, true, false>(scenarios, tables)
+                }
             }
         };
     }
@@ -174,25 +183,25 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
 // portable build) — so every variant gives the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool>(
+unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x16, N, ONE, SPRING, false>(block, tables, None)
+    kernel::run::<F64x16, N, ONE, SPRING, false, LEAN>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool>(
+unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x8, N, ONE, SPRING, true>(block, tables, None)
+    kernel::run::<F64x8, N, ONE, SPRING, true, LEAN>(block, tables, None)
 }
 
-fn run_portable<const N: usize, const ONE: bool, const SPRING: bool>(
+fn run_portable<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: bool>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<Lanes<8>, N, ONE, SPRING, true>(block, tables, None)
+    kernel::run::<Lanes<8>, N, ONE, SPRING, true, LEAN>(block, tables, None)
 }
