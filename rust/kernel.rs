@@ -560,17 +560,36 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
     }
 }
 
-/// Whether `block` needs none of the step's optional machinery (see
-/// [`run`]'s `LEAN`): no measurement delay, sensor noise or a2 measurement,
-/// no force on m2, one sub-step.
-pub fn lean(block: &[&Scenario]) -> bool {
-    block.iter().all(|s| {
-        s.controller.delay_steps() == 0
+/// [`run`]'s `LEAN`: the full loop.
+pub const FULL: u8 = 0;
+/// [`run`]'s `LEAN`: a lean block of viscous dampers.
+pub const LEAN_VISCOUS: u8 = 1;
+/// [`run`]'s `LEAN`: a lean block of Bingham dampers.
+pub const LEAN_BINGHAM: u8 = 2;
+
+/// The `LEAN` instance of [`run`] that `block` may run in: [`LEAN_VISCOUS`]
+/// or [`LEAN_BINGHAM`] when it needs none of the step's optional machinery
+/// (no measurement delay, sensor noise or a2 measurement, no force on m2,
+/// one sub-step) and every damper is of that model, else [`FULL`].
+pub fn lean_kind(block: &[&Scenario]) -> u8 {
+    let kind = match block[0].mount.damper.kind() {
+        DamperKind::Viscous => LEAN_VISCOUS,
+        DamperKind::Bingham => LEAN_BINGHAM,
+        DamperKind::BoucWen(_) => return FULL,
+    };
+    let lean = block.iter().all(|s| {
+        s.mount.damper.kind() == block[0].mount.damper.kind()
+            && s.controller.delay_steps() == 0
             && s.controller.sensor().0 <= 0.0
             && !s.controller.needs_acceleration()
             && !s.force.is_some()
             && s.substeps == 1
-    })
+    });
+    if lean {
+        kind
+    } else {
+        FULL
+    }
 }
 
 /// Runs `block` (1..=R::WIDTH scenarios of one schedule, damper model and
@@ -580,11 +599,13 @@ pub fn lean(block: &[&Scenario]) -> bool {
 /// block by block); `trace`: record lane 0 every so many steps. `ONE_TABLE`:
 /// `tables` is one table for every lane (the commonest block, common random
 /// numbers), compiled apart so its loop reads the table directly; `SPRING`
-/// = false: no lane has an MR spring (its code path compiled out). `LEAN`:
-/// the block needs none of the step's optional machinery — no measurement
-/// delay, sensor noise, a2 measurement, force on m2, sub-steps or trace
-/// ([`lean`]) — so those checks are compiled out (the operations that remain
-/// are the same, so are the bits).
+/// = false: no lane has an MR spring (its code path compiled out). `LEAN`
+/// ([`LEAN_VISCOUS`], [`LEAN_BINGHAM`]; [`FULL`]: none of this): the block
+/// needs none of the step's optional machinery — no measurement delay,
+/// sensor noise, a2 measurement, force on m2, sub-steps or trace ([`lean`])
+/// — and its damper model is the one named, so those checks, and the
+/// damper's model dispatch at every stage, are compiled out (the operations
+/// that remain are the same, so are the bits).
 #[inline(always)]
 pub fn run<
     R: Real,
@@ -592,7 +613,7 @@ pub fn run<
     const ONE_TABLE: bool,
     const SPRING: bool,
     const DEFER_SUMS: bool,
-    const LEAN: bool,
+    const LEAN: u8,
 >(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
@@ -601,18 +622,27 @@ pub fn run<
     let used = block.len();
     assert!(used >= 1 && used <= R::WIDTH);
     assert!(
-        !LEAN || (trace.is_none() && lean(block)),
+        LEAN == FULL || (trace.is_none() && lean_kind(block) == LEAN),
         "LEAN with a block that is not lean"
     );
     let lane = |l: usize| block[l.min(used - 1)];
     let s0 = block[0];
     let dt = s0.dt;
     let n = s0.n_steps;
-    let subs = if LEAN { 1 } else { s0.substeps };
+    let lean = LEAN != FULL;
+    let subs = if lean { 1 } else { s0.substeps };
     let h = dt / subs as f64;
     let per_step = 2 * subs;
     let period = s0.controller.sample_period();
-    let mount = MountConsts::<R>::gather(|l| &lane(l).mount);
+    let mut mount = MountConsts::<R>::gather(|l| &lane(l).mount);
+    // A lean block's damper model as a constant (lean_kind checked it), so
+    // every stage's model dispatch folds away.
+    match LEAN {
+        LEAN_VISCOUS => mount.damper.kind = DamperKind::Viscous,
+        LEAN_BINGHAM => mount.damper.kind = DamperKind::Bingham,
+        _ => {}
+    }
+    let mount = mount;
     assert!(
         SPRING || mount.spring.is_none(),
         "SPRING = false with an MR spring"
@@ -622,13 +652,13 @@ pub fn run<
     let bouc_wen =
         N == crate::model::STATE_LEN && matches!(mount.damper.kind, DamperKind::BoucWen(_));
     let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
-    let needs_a2 = !LEAN && block.iter().any(|s| s.controller.needs_acceleration());
+    let needs_a2 = !lean && block.iter().any(|s| s.controller.needs_acceleration());
     // The delay line: one measurement per step.
-    let delay = if LEAN { 0 } else { s0.controller.delay_steps() };
+    let delay = if lean { 0 } else { s0.controller.delay_steps() };
     let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
     let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
-    let noisy = !LEAN && sensors.iter().any(|s| s.0 > 0.0);
+    let noisy = !lean && sensors.iter().any(|s| s.0 > 0.0);
     let mut base = Base::<R>::new(lane, tables, per_step * BLOCK + 1);
     let one: &BaseTable = match tables {
         Some([t]) if ONE_TABLE => t,
@@ -662,7 +692,7 @@ pub fn run<
     let mut next_sample = 0usize;
     let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
-    let has_force = !LEAN && s0.force.is_some();
+    let has_force = !lean && s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
     let mut deferred = Deferred::<R>::new();
     let standards = s0.metrics.standards;

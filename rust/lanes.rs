@@ -146,23 +146,37 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     // loop of its own (see kernel::run).
     let one = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
     // Of those, the blocks that need none of the step's optional machinery
-    // (kernel::lean): a loop without those checks.
-    let lean = one && width < crate::model::STATE_LEN && kernel::lean(scenarios);
+    // (kernel::lean_kind): a loop without those checks, per damper model.
+    let lean = if one && width < crate::model::STATE_LEN {
+        kernel::lean_kind(scenarios)
+    } else {
+        kernel::FULL
+    };
     macro_rules! widths {
         ($f:ident) => {
             match (width, one, lean) {
-                (4, true, true) => $f::<4, true, false, true>(scenarios, tables),
-                (4, true, false) => $f::<4, true, false, false>(scenarios, tables),
-                (4, false, _) => $f::<4, false, true, false>(scenarios, tables),
-                (5, true, true) => $f::<5, true, false, true>(scenarios, tables),
-                (5, true, false) => $f::<5, true, false, false>(scenarios, tables),
-                (5, false, _) => $f::<5, false, true, false>(scenarios, tables),
-                (_, true, _) => {
-                    $f::<{ crate::model::STATE_LEN }, true, false, false>(scenarios, tables)
+                (4, true, kernel::LEAN_VISCOUS) => {
+                    $f::<4, true, false, { kernel::LEAN_VISCOUS }>(scenarios, tables)
                 }
-                (_, false, _) => {
-                    $f::<{ crate::model::STATE_LEN }, false, true, false>(scenarios, tables)
+                (4, true, kernel::LEAN_BINGHAM) => {
+                    $f::<4, true, false, { kernel::LEAN_BINGHAM }>(scenarios, tables)
                 }
+                (4, true, _) => $f::<4, true, false, { kernel::FULL }>(scenarios, tables),
+                (4, false, _) => $f::<4, false, true, { kernel::FULL }>(scenarios, tables),
+                (5, true, kernel::LEAN_VISCOUS) => {
+                    $f::<5, true, false, { kernel::LEAN_VISCOUS }>(scenarios, tables)
+                }
+                (5, true, kernel::LEAN_BINGHAM) => {
+                    $f::<5, true, false, { kernel::LEAN_BINGHAM }>(scenarios, tables)
+                }
+                (5, true, _) => $f::<5, true, false, { kernel::FULL }>(scenarios, tables),
+                (5, false, _) => $f::<5, false, true, { kernel::FULL }>(scenarios, tables),
+                (_, true, _) => $f::<{ crate::model::STATE_LEN }, true, false, { kernel::FULL }>(
+                    scenarios, tables,
+                ),
+                (_, false, _) => $f::<{ crate::model::STATE_LEN }, false, true, { kernel::FULL }>(
+                    scenarios, tables,
+                ),
             }
         };
     }
@@ -183,7 +197,7 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
 // portable build) — so every variant gives the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: bool>(
+unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
@@ -192,14 +206,14 @@ unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool, const 
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: bool>(
+unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
     kernel::run::<F64x8, N, ONE, SPRING, true, LEAN>(block, tables, None)
 }
 
-fn run_portable<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: bool>(
+fn run_portable<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {

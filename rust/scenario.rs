@@ -189,9 +189,11 @@ impl Scenario {
         let tr = trace.as_mut().map(|t| (t, trace_every));
         let block = [&*self];
         let mut r = match kernel::live_states(self) {
-            4 => kernel::run::<f64, 4, false, true, false, false>(&block, None, tr),
-            5 => kernel::run::<f64, 5, false, true, false, false>(&block, None, tr),
-            _ => kernel::run::<f64, STATE_LEN, false, true, false, false>(&block, None, tr),
+            4 => kernel::run::<f64, 4, false, true, false, { kernel::FULL }>(&block, None, tr),
+            5 => kernel::run::<f64, 5, false, true, false, { kernel::FULL }>(&block, None, tr),
+            _ => kernel::run::<f64, STATE_LEN, false, true, false, { kernel::FULL }>(
+                &block, None, tr,
+            ),
         };
         let mut r = r.pop().expect("one result");
         r.trace = trace;
