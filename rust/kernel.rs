@@ -384,6 +384,8 @@ impl<R: Real> ForceSamples<R> {
 /// that the buffers stay in the L1/L2 caches (16 signals × 32 steps × 128 B
 /// = 64 KB for 16 lanes).
 const DEFER: usize = 32;
+// `run` refills the base motion only between its runs of DEFER steps.
+const _: () = assert!(BLOCK % DEFER == 0);
 
 /// The per-step signals of every metric over the last few steps, kept so
 /// the metrics' sums, and the standards' filters, run as passes of their
@@ -703,8 +705,14 @@ pub fn run<
     let mut any_diverged = false;
     let mut block_start = 0usize;
 
-    for k in 0..=n {
-        if k % BLOCK == 0 && k < n {
+    // Steps in runs of DEFER: the base-motion refill (every BLOCK steps) and
+    // the metric passes (when the DEFER buffers are full) run between the
+    // runs, so the step loop itself has no branch to them (its registers are
+    // allocated for the physics alone).
+    let mut k0 = 0usize;
+    'steps: while k0 <= n {
+        if k0 % BLOCK == 0 && k0 < n {
+            let k = k0;
             block_start = k;
             let m = per_step * BLOCK.min(n - k) + 1;
             if ONE_TABLE {
@@ -716,112 +724,186 @@ pub fn run<
                 fs.refill(lane, k as f64 * dt, 0.5 * h, m);
             }
         }
-        let j = per_step * (k - block_start);
-        let (z0, v0) = base_at!(j);
-        let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
-        // What the sensors see: the state, and m2's acceleration under the
-        // command still held when the law reads it.
-        let (a2, f) = if needs_a2 {
-            let o = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
-            (o.a2, o.damper_force)
-        } else {
-            (zero, zero)
-        };
-        let now = Measurement {
-            z0,
-            v0,
-            z1: x[Z1],
-            v1: x[V1],
-            z2: x[Z2],
-            v2: x[V2],
-            a2,
-            f,
-            bw: if bouc_wen {
-                [x[BW_Y], x[BW_Z], x[BW_U]]
+        let k_end = (k0 + DEFER).min(n + 1);
+        for k in k0..k_end {
+            let j = per_step * (k - block_start);
+            let (z0, v0) = base_at!(j);
+            let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
+            // What the sensors see: the state, and m2's acceleration under the
+            // command still held when the law reads it.
+            let (a2, f) = if needs_a2 {
+                let o =
+                    mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
+                (o.a2, o.damper_force)
             } else {
-                [zero; 3]
-            },
-        };
-        let seen = if delay == 0 {
-            now
-        } else {
-            // `delay` steps ago (the first measurement before then).
-            let len = delay + 1;
-            ring[k % len] = now;
-            ring[if k >= delay { (k - delay) % len } else { 0 }]
-        };
-        if k >= next_sample {
-            let (mut noise, mut noise_v1) = (zero, zero);
-            if noisy {
-                for (l, (rms, rng, semi)) in sensors.iter_mut().enumerate() {
-                    let (a, b) = sensor_noise(*rms, rng, *semi);
-                    noise.set_lane(l, a);
-                    noise_v1.set_lane(l, b);
+                (zero, zero)
+            };
+            let now = Measurement {
+                z0,
+                v0,
+                z1: x[Z1],
+                v1: x[V1],
+                z2: x[Z2],
+                v2: x[V2],
+                a2,
+                f,
+                bw: if bouc_wen {
+                    [x[BW_Y], x[BW_Z], x[BW_U]]
+                } else {
+                    [zero; 3]
+                },
+            };
+            let seen = if delay == 0 {
+                now
+            } else {
+                // `delay` steps ago (the first measurement before then).
+                let len = delay + 1;
+                ring[k % len] = now;
+                ring[if k >= delay { (k - delay) % len } else { 0 }]
+            };
+            if k >= next_sample {
+                let (mut noise, mut noise_v1) = (zero, zero);
+                if noisy {
+                    for (l, (rms, rng, semi)) in sensors.iter_mut().enumerate() {
+                        let (a, b) = sensor_noise(*rms, rng, *semi);
+                        noise.set_lane(l, a);
+                        noise_v1.set_lane(l, b);
+                    }
+                }
+                cmd = law.sample(&mut pid, &seen, noise, noise_v1);
+                if let (true, Some(sp)) = (SPRING, &mount.spring) {
+                    // The tachometer: each lane's excitation frequency now.
+                    let f_exc = if sp.any_tuned {
+                        let t = k as f64 * dt;
+                        R::from_fn(|l| {
+                            let s = lane(l);
+                            let spring = s.mount.spring.as_ref().expect("every lane has one");
+                            spring.excitation_hz(&s.disturbance, &s.force, t)
+                        })
+                    } else {
+                        zero
+                    };
+                    kcmd = sp.sample(&seen, f_exc);
+                }
+                samples += 1;
+                next_sample = s0.controller.sample_step(samples);
+            }
+            if k == 0 {
+                // The damper at rest on the first command: the lag there,
+                // Bouc–Wen with y = stroke, z = 0, u = command, φ₀ = 0.
+                if N > LAG {
+                    x[LAG] = cmd;
+                }
+                if N > K_LAG {
+                    x[K_LAG] = kcmd;
+                }
+                if bouc_wen {
+                    x[BW_Y] = x[Z2] - x[Z1];
+                    x[BW_Z] = zero;
+                    x[BW_U] = cmd;
+                    x[BW_PHI] = zero;
                 }
             }
-            cmd = law.sample(&mut pid, &seen, noise, noise_v1);
-            if let (true, Some(sp)) = (SPRING, &mount.spring) {
-                // The tachometer: each lane's excitation frequency now.
-                let f_exc = if sp.any_tuned {
-                    let t = k as f64 * dt;
-                    R::from_fn(|l| {
-                        let s = lane(l);
-                        let spring = s.mount.spring.as_ref().expect("every lane has one");
-                        spring.excitation_hz(&s.disturbance, &s.force, t)
-                    })
-                } else {
-                    zero
-                };
-                kcmd = sp.sample(&seen, f_exc);
+            let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
+            if !DEFER_SUMS && k >= first_metric_step {
+                acc.record(&Point {
+                    z0,
+                    z1: x[Z1],
+                    z2: x[Z2],
+                    v2: x[V2],
+                    a2: out.a2,
+                    f2: out.f2,
+                    damper_power: out.damper_force * (x[V2] - x[V1]),
+                    cmd,
+                    saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
+                    lifted: out.lifted,
+                });
             }
-            samples += 1;
-            next_sample = s0.controller.sample_step(samples);
-        }
-        if k == 0 {
-            // The damper at rest on the first command: the lag there,
-            // Bouc–Wen with y = stroke, z = 0, u = command, φ₀ = 0.
-            if N > LAG {
-                x[LAG] = cmd;
-            }
-            if N > K_LAG {
-                x[K_LAG] = kcmd;
-            }
-            if bouc_wen {
-                x[BW_Y] = x[Z2] - x[Z1];
-                x[BW_Z] = zero;
-                x[BW_U] = cmd;
-                x[BW_PHI] = zero;
-            }
-        }
-        let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
-        if !DEFER_SUMS && k >= first_metric_step {
-            acc.record(&Point {
+            let full = deferred.push::<DEFER_SUMS>(StepSignals {
                 z0,
                 z1: x[Z1],
                 z2: x[Z2],
                 v2: x[V2],
                 a2: out.a2,
                 f2: out.f2,
-                damper_power: out.damper_force * (x[V2] - x[V1]),
+                power: out.damper_force * (x[V2] - x[V1]),
                 cmd,
-                saturated: cmd.le(law.range.lo) | cmd.ge(law.range.hi),
                 lifted: out.lifted,
+                f1: out.f1,
+                force: forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
             });
+            // Full exactly at a run's last step (k0 and BLOCK are multiples of DEFER).
+            debug_assert_eq!(full, k + 1 == k0 + DEFER);
+            if let Some((tr, every)) = trace.as_mut() {
+                if k % *every == 0 {
+                    tr.t.push(k as f64 * dt);
+                    tr.z0.push(z0.lane(0));
+                    tr.v0.push(v0.lane(0));
+                    tr.z1.push(x[Z1].lane(0));
+                    tr.v1.push(x[V1].lane(0));
+                    tr.z2.push(x[Z2].lane(0));
+                    tr.v2.push(x[V2].lane(0));
+                    tr.a2.push(out.a2.lane(0));
+                    tr.cmd.push(cmd.lane(0));
+                    tr.beta2
+                        .push(s0.mount.damper.coefficient(out.effective_cmd.lane(0)));
+                    tr.damper_force.push(out.damper_force.lane(0));
+                    tr.f2.push(out.f2.lane(0));
+                }
+            }
+            if k == n {
+                break 'steps;
+            }
+            for s in 0..subs {
+                let jj = j + 2 * s;
+                if s > 0 {
+                    let (zs, vs) = base_at!(jj);
+                    mount.eval_in::<N, SPRING>(&x, zs, vs, cmd, kcmd, force_at(jj), &mut k1);
+                }
+                let (zm, vm) = base_at!(jj + 1);
+                let (ze, ve) = base_at!(jj + 2);
+                let k1s = k1;
+                let stage = MountStage::<R, SPRING> {
+                    mount: &mount,
+                    mid: (zm, vm),
+                    end: (ze, ve),
+                    force: forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
+                    cmd,
+                    kcmd,
+                };
+                rk4_step(&mut x, h, &k1s, &stage);
+                if bouc_wen {
+                    let s2 = x[Z2] - x[Z1];
+                    mount.damper.end_substep(&mut x, s2);
+                }
+            }
+            // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
+            // separate finiteness test.
+            let limit = R::splat(DIVERGENCE_LIMIT);
+            let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
+            ok = ok & x[V1].is_finite() & x[V2].is_finite();
+            for xi in &x[LAG..] {
+                ok = ok & xi.is_finite();
+            }
+            // One test per step while every lane is fine (the common case); the
+            // step of the first failure is then recorded lane by lane.
+            if !R::all(ok) {
+                let first = !ok & diverged_step.eq(zero);
+                diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
+                if R::WIDTH == 1 {
+                    break 'steps;
+                }
+                any_diverged = true;
+            }
+            if R::WIDTH > 1
+                && any_diverged
+                && (k + 1) % BLOCK == 0
+                && R::all(diverged_step.gt(zero))
+            {
+                break 'steps;
+            }
         }
-        let full = deferred.push::<DEFER_SUMS>(StepSignals {
-            z0,
-            z1: x[Z1],
-            z2: x[Z2],
-            v2: x[V2],
-            a2: out.a2,
-            f2: out.f2,
-            power: out.damper_force * (x[V2] - x[V1]),
-            cmd,
-            lifted: out.lifted,
-            f1: out.f1,
-            force: forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
-        });
-        if full {
+        if deferred.len == DEFER {
             deferred.flush::<DEFER_SUMS>(
                 &mut filters,
                 &mut acc,
@@ -830,70 +912,7 @@ pub fn run<
                 range,
             );
         }
-        if let Some((tr, every)) = trace.as_mut() {
-            if k % *every == 0 {
-                tr.t.push(k as f64 * dt);
-                tr.z0.push(z0.lane(0));
-                tr.v0.push(v0.lane(0));
-                tr.z1.push(x[Z1].lane(0));
-                tr.v1.push(x[V1].lane(0));
-                tr.z2.push(x[Z2].lane(0));
-                tr.v2.push(x[V2].lane(0));
-                tr.a2.push(out.a2.lane(0));
-                tr.cmd.push(cmd.lane(0));
-                tr.beta2
-                    .push(s0.mount.damper.coefficient(out.effective_cmd.lane(0)));
-                tr.damper_force.push(out.damper_force.lane(0));
-                tr.f2.push(out.f2.lane(0));
-            }
-        }
-        if k == n {
-            break;
-        }
-        for s in 0..subs {
-            let jj = j + 2 * s;
-            if s > 0 {
-                let (zs, vs) = base_at!(jj);
-                mount.eval_in::<N, SPRING>(&x, zs, vs, cmd, kcmd, force_at(jj), &mut k1);
-            }
-            let (zm, vm) = base_at!(jj + 1);
-            let (ze, ve) = base_at!(jj + 2);
-            let k1s = k1;
-            let stage = MountStage::<R, SPRING> {
-                mount: &mount,
-                mid: (zm, vm),
-                end: (ze, ve),
-                force: forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
-                cmd,
-                kcmd,
-            };
-            rk4_step(&mut x, h, &k1s, &stage);
-            if bouc_wen {
-                let s2 = x[Z2] - x[Z1];
-                mount.damper.end_substep(&mut x, s2);
-            }
-        }
-        // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
-        // separate finiteness test.
-        let limit = R::splat(DIVERGENCE_LIMIT);
-        let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
-        ok = ok & x[V1].is_finite() & x[V2].is_finite();
-        for xi in &x[LAG..] {
-            ok = ok & xi.is_finite();
-        }
-        // One test per step while every lane is fine (the common case); the
-        // step of the first failure is then recorded lane by lane.
-        if !R::all(ok) {
-            let first = !ok & diverged_step.eq(zero);
-            diverged_step = R::select(first, R::splat((k + 1) as f64), diverged_step);
-            if R::WIDTH == 1 {
-                break;
-            }
-            any_diverged = true;
-        }
-        if R::WIDTH > 1 && any_diverged && (k + 1) % BLOCK == 0 && R::all(diverged_step.gt(zero)) {
-            break;
-        }
+        k0 = k_end;
     }
 
     deferred.flush::<DEFER_SUMS>(&mut filters, &mut acc, first_metric_step, standards, range);
@@ -920,4 +939,148 @@ pub fn run<
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod lean_tests {
+    use super::*;
+    use crate::params::Params;
+    use crate::physics_tests::reference;
+    use crate::scenario::simulate;
+
+    fn pid(kp: f64) -> Params {
+        reference()
+            .with("run.t_end", 0.25)
+            .with_opt("controller.law", "pid")
+            .with("controller.bias", 1000.0)
+            .with("controller.n", 100.0)
+            .with("controller.kp", kp)
+            .with("controller.ki", 0.1 * kp)
+            .with("controller.kd", 0.01 * kp)
+    }
+
+    fn bingham(p: Params) -> Params {
+        p.with_opt("damper.model", "bingham")
+            .with("damper.c0", 800.0)
+            .with("damper.fy0", 40.0)
+            .with("damper.fy_gain", 400.0)
+            .with("damper.v_eps", 0.02)
+    }
+
+    fn kind_of(p: &Params) -> u8 {
+        let s = Scenario::from_params(p, 1).unwrap();
+        lean_kind(&[&s])
+    }
+
+    #[test]
+    fn lean_kind_names_the_damper_and_refuses_what_the_lean_loop_omits() {
+        let p = pid(1e5);
+        assert_eq!(kind_of(&p), LEAN_VISCOUS);
+        assert_eq!(
+            kind_of(&p.clone().with_opt("controller.law", "passive")),
+            LEAN_VISCOUS
+        );
+        assert_eq!(kind_of(&bingham(p.clone())), LEAN_BINGHAM);
+        // A sample schedule is still followed in the lean loop.
+        assert_eq!(
+            kind_of(&p.clone().with("controller.rate_hz", 1000.0)),
+            LEAN_VISCOUS
+        );
+        for (what, q) in [
+            ("delay", p.clone().with("controller.delay", 1e-3)),
+            ("noise", p.clone().with("controller.sensor_noise_rms", 1e-5)),
+            ("a2", p.clone().with_opt("controller.measure", "a2")),
+            ("bouc-wen", p.clone().with_opt("damper.model", "bouc-wen")),
+            (
+                "force",
+                p.clone()
+                    .with_opt("force.kind", "harmonic")
+                    .with("force.amplitude", 800.0)
+                    .with("force.freq_hz", 23.0),
+            ),
+        ] {
+            assert_eq!(kind_of(&q), FULL, "{what}");
+        }
+        // One lane that is not lean makes the block full.
+        let a = Scenario::from_params(&p, 1).unwrap();
+        let b = Scenario::from_params(&p.clone().with("controller.delay", 1e-3), 1).unwrap();
+        assert_eq!(lean_kind(&[&a, &a]), LEAN_VISCOUS);
+        assert_eq!(lean_kind(&[&a, &b]), FULL);
+    }
+
+    /// Lean blocks (one shared table, every ISA variant, viscous and
+    /// Bingham, with a lane that diverges part-way) give the width-1 bits,
+    /// and the portable lean instance the full instance's.
+    #[test]
+    fn lean_blocks_equal_width_1_and_the_full_loop() {
+        for (viscous, make) in [
+            (true, pid as fn(f64) -> Params),
+            (false, |kp| bingham(pid(kp))),
+        ] {
+            let gains = [0.0, 2e5, 5e5, 9e5];
+            let mut ps: Vec<Params> = gains.iter().map(|&kp| make(kp)).collect();
+            // A passive lane with negative damping: it diverges part-way.
+            ps.push(
+                make(0.0)
+                    .with_opt("controller.law", "passive")
+                    .with("damper.beta_min", f64::NEG_INFINITY)
+                    .with("controller.command", if viscous { -1e6 } else { 0.0 }),
+            );
+            let scen: Vec<Scenario> = ps
+                .iter()
+                .map(|p| Scenario::from_params(p, 1).unwrap())
+                .collect();
+            let block: Vec<&Scenario> = scen.iter().collect();
+            let want: Vec<SimResult> = ps.iter().map(|p| simulate(p, 1, 0).unwrap()).collect();
+            if viscous {
+                assert_eq!(want[4].status, Status::Diverged, "a lane must diverge");
+                assert!(want[4].steps > 10 && want[4].steps < 2000);
+            }
+            assert!(want[..4].iter().all(|r| r.status == Status::Ok));
+            let kind = lean_kind(&block);
+            assert_ne!(kind, FULL);
+            let table = BaseTable::new(&scen[0]).unwrap();
+            let tables = [&table];
+            let same = |got: &[SimResult], what: &str| {
+                for (g, w) in got.iter().zip(&want) {
+                    let bits = |r: &SimResult| {
+                        let mut v: Vec<u64> = r.metrics.iter().map(|x| x.to_bits()).collect();
+                        v.extend([r.status as u64, r.diverged_at.to_bits(), r.steps]);
+                        v
+                    };
+                    assert_eq!(bits(g), bits(w), "{what}");
+                }
+            };
+            for isa in [0, 1, 2] {
+                crate::lanes::set_isa_cap(isa);
+                same(&crate::lanes::run_block(&block, Some(&tables)), "run_block");
+            }
+            crate::lanes::set_isa_cap(u8::MAX);
+            use crate::real::Lanes;
+            let full = run::<Lanes<8>, 4, true, false, true, { FULL }>(&block, Some(&tables), None);
+            same(&full, "full");
+            let lean = match kind {
+                LEAN_VISCOUS => run::<Lanes<8>, 4, true, false, true, { LEAN_VISCOUS }>(
+                    &block,
+                    Some(&tables),
+                    None,
+                ),
+                _ => run::<Lanes<8>, 4, true, false, true, { LEAN_BINGHAM }>(
+                    &block,
+                    Some(&tables),
+                    None,
+                ),
+            };
+            same(&lean, "lean");
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "not lean")]
+    fn a_block_that_is_not_lean_is_refused_by_the_lean_loop() {
+        let p = pid(1e5).with("controller.delay", 1e-3);
+        let s = Scenario::from_params(&p, 1).unwrap();
+        let table = BaseTable::new(&s).unwrap();
+        run::<f64, 4, true, false, false, { LEAN_VISCOUS }>(&[&s], Some(&[&table]), None);
+    }
 }
