@@ -886,6 +886,25 @@ impl<R: Real> LawConsts<R> {
         }
     }
 
+    /// Whether every lane's law is a PID.
+    pub fn pid_only(&self) -> bool {
+        self.any_pid && !self.any_passive && !self.any_semi && !self.any_switch && !self.any_model
+    }
+
+    /// For a block whose every lane is a PID ([`Self::pid_only`]): the law
+    /// family's flags written as constants, so that the kernel's lean loop
+    /// (rust/kernel.rs), which calls this, has `sample`'s family branches
+    /// folded away. The flags keep their values.
+    #[inline(always)]
+    pub fn assume_pid_only(&mut self) {
+        assert!(self.pid_only(), "a lane's law is not a PID");
+        self.any_pid = true;
+        self.any_passive = false;
+        self.any_semi = false;
+        self.any_switch = false;
+        self.any_model = false;
+    }
+
     /// One sample of every lane's law on the (delayed) measurement `m` with
     /// the sensor noise drawn for it; returns the new command.
     #[inline(always)]
@@ -1283,6 +1302,16 @@ mod tests {
 
 /// What the kernel (rust/kernel.rs) needs to run this controller.
 impl Controller {
+    /// Whether the law is a PID.
+    pub fn is_pid(&self) -> bool {
+        matches!(self.law, Law::Pid(_))
+    }
+
+    /// Whether the law samples at every step (`sample_step(n)` = n).
+    pub fn samples_every_step(&self) -> bool {
+        self.period == self.dt
+    }
+
     /// Sample period (s): 1/rate_hz, or dt when sampled every step.
     pub fn sample_period(&self) -> f64 {
         self.period

@@ -568,11 +568,15 @@ pub const FULL: u8 = 0;
 pub const LEAN_VISCOUS: u8 = 1;
 /// [`run`]'s `LEAN`: a lean block of Bingham dampers.
 pub const LEAN_BINGHAM: u8 = 2;
+/// [`run`]'s `LEAN`, added to [`LEAN_VISCOUS`] or [`LEAN_BINGHAM`]: every
+/// lane's law is a PID (the law family's dispatch folds away).
+pub const LEAN_PID: u8 = 4;
 
 /// The `LEAN` instance of [`run`] that `block` may run in: [`LEAN_VISCOUS`]
 /// or [`LEAN_BINGHAM`] when it needs none of the step's optional machinery
 /// (no measurement delay, sensor noise or a2 measurement, no force on m2,
-/// one sub-step) and every damper is of that model, else [`FULL`].
+/// one sub-step) and every damper is of that model, plus [`LEAN_PID`] when
+/// every law is a PID; else [`FULL`].
 pub fn lean_kind(block: &[&Scenario]) -> u8 {
     let kind = match block[0].mount.damper.kind() {
         DamperKind::Viscous => LEAN_VISCOUS,
@@ -587,10 +591,11 @@ pub fn lean_kind(block: &[&Scenario]) -> u8 {
             && !s.force.is_some()
             && s.substeps == 1
     });
-    if lean {
-        kind
-    } else {
-        FULL
+    let pid = block.iter().all(|s| s.controller.is_pid());
+    match (lean, pid) {
+        (false, _) => FULL,
+        (true, false) => kind,
+        (true, true) => kind | LEAN_PID,
     }
 }
 
@@ -639,7 +644,7 @@ pub fn run<
     let mut mount = MountConsts::<R>::gather(|l| &lane(l).mount);
     // A lean block's damper model as a constant (lean_kind checked it), so
     // every stage's model dispatch folds away.
-    match LEAN {
+    match LEAN & !LEAN_PID {
         LEAN_VISCOUS => mount.damper.kind = DamperKind::Viscous,
         LEAN_BINGHAM => mount.damper.kind = DamperKind::Bingham,
         _ => {}
@@ -649,7 +654,11 @@ pub fn run<
         SPRING || mount.spring.is_none(),
         "SPRING = false with an MR spring"
     );
-    let law = LawConsts::<R>::gather(|l| &lane(l).controller, period);
+    let mut law = LawConsts::<R>::gather(|l| &lane(l).controller, period);
+    if LEAN & LEAN_PID != 0 {
+        law.assume_pid_only();
+    }
+    let law = law;
     // (Bouc–Wen needs every state component: known at compile time.)
     let bouc_wen =
         N == crate::model::STATE_LEN && matches!(mount.damper.kind, DamperKind::BoucWen(_));
@@ -692,6 +701,7 @@ pub fn run<
     let mut kcmd = zero;
     let mut samples = 0u64;
     let mut next_sample = 0usize;
+    let every_step = s0.controller.samples_every_step();
     let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
     let has_force = !lean && s0.force.is_some();
@@ -786,7 +796,12 @@ pub fn run<
                     kcmd = sp.sample(&seen, f_exc);
                 }
                 samples += 1;
-                next_sample = s0.controller.sample_step(samples);
+                // (sample_step's own every-step test, hoisted out of the loop.)
+                next_sample = if every_step {
+                    samples as usize
+                } else {
+                    s0.controller.sample_step(samples)
+                };
             }
             if k == 0 {
                 // The damper at rest on the first command: the lag there,
@@ -975,16 +990,16 @@ mod lean_tests {
     #[test]
     fn lean_kind_names_the_damper_and_refuses_what_the_lean_loop_omits() {
         let p = pid(1e5);
-        assert_eq!(kind_of(&p), LEAN_VISCOUS);
+        assert_eq!(kind_of(&p), LEAN_VISCOUS | LEAN_PID);
         assert_eq!(
             kind_of(&p.clone().with_opt("controller.law", "passive")),
             LEAN_VISCOUS
         );
-        assert_eq!(kind_of(&bingham(p.clone())), LEAN_BINGHAM);
+        assert_eq!(kind_of(&bingham(p.clone())), LEAN_BINGHAM | LEAN_PID);
         // A sample schedule is still followed in the lean loop.
         assert_eq!(
             kind_of(&p.clone().with("controller.rate_hz", 1000.0)),
-            LEAN_VISCOUS
+            LEAN_VISCOUS | LEAN_PID
         );
         for (what, q) in [
             ("delay", p.clone().with("controller.delay", 1e-3)),
@@ -1004,7 +1019,7 @@ mod lean_tests {
         // One lane that is not lean makes the block full.
         let a = Scenario::from_params(&p, 1).unwrap();
         let b = Scenario::from_params(&p.clone().with("controller.delay", 1e-3), 1).unwrap();
-        assert_eq!(lean_kind(&[&a, &a]), LEAN_VISCOUS);
+        assert_eq!(lean_kind(&[&a, &a]), LEAN_VISCOUS | LEAN_PID);
         assert_eq!(lean_kind(&[&a, &b]), FULL);
     }
 
@@ -1037,41 +1052,46 @@ mod lean_tests {
                 assert!(want[4].steps > 10 && want[4].steps < 2000);
             }
             assert!(want[..4].iter().all(|r| r.status == Status::Ok));
-            let kind = lean_kind(&block);
-            assert_ne!(kind, FULL);
-            let table = BaseTable::new(&scen[0]).unwrap();
-            let tables = [&table];
-            let same = |got: &[SimResult], what: &str| {
-                for (g, w) in got.iter().zip(&want) {
-                    let bits = |r: &SimResult| {
-                        let mut v: Vec<u64> = r.metrics.iter().map(|x| x.to_bits()).collect();
-                        v.extend([r.status as u64, r.diverged_at.to_bits(), r.steps]);
-                        v
-                    };
-                    assert_eq!(bits(g), bits(w), "{what}");
+            // The block with its passive lane, and its PID lanes alone.
+            for block in [&block[..], &block[..4]] {
+                let want = &want[..block.len()];
+                let kind = lean_kind(block);
+                assert_eq!(kind & LEAN_PID != 0, block.len() == 4);
+                let table = BaseTable::new(block[0]).unwrap();
+                let tables = [&table];
+                let same = |got: &[SimResult], what: &str| {
+                    assert_eq!(got.len(), want.len());
+                    for (g, w) in got.iter().zip(want) {
+                        let bits = |r: &SimResult| {
+                            let mut v: Vec<u64> = r.metrics.iter().map(|x| x.to_bits()).collect();
+                            v.extend([r.status as u64, r.diverged_at.to_bits(), r.steps]);
+                            v
+                        };
+                        assert_eq!(bits(g), bits(w), "{what}, lean kind {kind}");
+                    }
+                };
+                for isa in [0, 1, 2] {
+                    crate::lanes::set_isa_cap(isa);
+                    same(&crate::lanes::run_block(block, Some(&tables)), "run_block");
                 }
-            };
-            for isa in [0, 1, 2] {
-                crate::lanes::set_isa_cap(isa);
-                same(&crate::lanes::run_block(&block, Some(&tables)), "run_block");
+                crate::lanes::set_isa_cap(u8::MAX);
+                use crate::real::Lanes;
+                let t = Some(&tables[..]);
+                let full = run::<Lanes<8>, 4, true, false, true, { FULL }>(block, t, None);
+                same(&full, "full");
+                const V: u8 = LEAN_VISCOUS;
+                const VP: u8 = LEAN_VISCOUS | LEAN_PID;
+                const B: u8 = LEAN_BINGHAM;
+                const BP: u8 = LEAN_BINGHAM | LEAN_PID;
+                let lean = match kind {
+                    V => run::<Lanes<8>, 4, true, false, true, V>(block, t, None),
+                    VP => run::<Lanes<8>, 4, true, false, true, VP>(block, t, None),
+                    B => run::<Lanes<8>, 4, true, false, true, B>(block, t, None),
+                    BP => run::<Lanes<8>, 4, true, false, true, BP>(block, t, None),
+                    _ => unreachable!("lean kind {kind}"),
+                };
+                same(&lean, "lean");
             }
-            crate::lanes::set_isa_cap(u8::MAX);
-            use crate::real::Lanes;
-            let full = run::<Lanes<8>, 4, true, false, true, { FULL }>(&block, Some(&tables), None);
-            same(&full, "full");
-            let lean = match kind {
-                LEAN_VISCOUS => run::<Lanes<8>, 4, true, false, true, { LEAN_VISCOUS }>(
-                    &block,
-                    Some(&tables),
-                    None,
-                ),
-                _ => run::<Lanes<8>, 4, true, false, true, { LEAN_BINGHAM }>(
-                    &block,
-                    Some(&tables),
-                    None,
-                ),
-            };
-            same(&lean, "lean");
         }
     }
 

@@ -146,12 +146,15 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     // loop of its own (see kernel::run).
     let one = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
     // Of those, the blocks that need none of the step's optional machinery
-    // (kernel::lean_kind): a loop without those checks, per damper model.
+    // (kernel::lean_kind): a loop without those checks, per damper model and
+    // for PID-only blocks.
     let lean = if one && width < crate::model::STATE_LEN {
         kernel::lean_kind(scenarios)
     } else {
         kernel::FULL
     };
+    const VP: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_PID;
+    const BP: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID;
     macro_rules! widths {
         ($f:ident) => {
             match (width, one, lean) {
@@ -161,6 +164,8 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
                 (4, true, kernel::LEAN_BINGHAM) => {
                     $f::<4, true, false, { kernel::LEAN_BINGHAM }>(scenarios, tables)
                 }
+                (4, true, VP) => $f::<4, true, false, VP>(scenarios, tables),
+                (4, true, BP) => $f::<4, true, false, BP>(scenarios, tables),
                 (4, true, _) => $f::<4, true, false, { kernel::FULL }>(scenarios, tables),
                 (4, false, _) => $f::<4, false, true, { kernel::FULL }>(scenarios, tables),
                 (5, true, kernel::LEAN_VISCOUS) => {
@@ -169,6 +174,8 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
                 (5, true, kernel::LEAN_BINGHAM) => {
                     $f::<5, true, false, { kernel::LEAN_BINGHAM }>(scenarios, tables)
                 }
+                (5, true, VP) => $f::<5, true, false, VP>(scenarios, tables),
+                (5, true, BP) => $f::<5, true, false, BP>(scenarios, tables),
                 (5, true, _) => $f::<5, true, false, { kernel::FULL }>(scenarios, tables),
                 (5, false, _) => $f::<5, false, true, { kernel::FULL }>(scenarios, tables),
                 (_, true, _) => $f::<{ crate::model::STATE_LEN }, true, false, { kernel::FULL }>(
