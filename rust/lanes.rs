@@ -208,7 +208,7 @@ unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool, const 
     block: &[&Scenario],
     tables: Option<&[&BaseTable]>,
 ) -> Vec<SimResult> {
-    kernel::run::<F64x16, N, ONE, SPRING, false, LEAN>(block, tables, None)
+    kernel::run::<F64x16, N, ONE, SPRING, true, LEAN>(block, tables, None)
 }
 
 #[cfg(target_arch = "x86_64")]
