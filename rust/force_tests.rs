@@ -232,6 +232,7 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
         demod_to: n as f64,
         mtvv_len: (1.0 / dt) as usize,
         standards: true,
+        columns: crate::metrics::ALL_COLUMNS,
     };
     let mut acc = Accumulator::<f64>::new(|_| settings);
     for k in 0..n {

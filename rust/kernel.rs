@@ -18,13 +18,13 @@ use crate::damper::{DamperKind, BW_PHI, BW_U, BW_Y, BW_Z};
 use crate::disturbance::{fill_unit, Disturbance};
 use crate::integrator::{rk4_step, Stage};
 use crate::metrics::{
-    Accumulator, Block, MetricSettings, Point, StandardsBlock, Status, N_METRICS,
+    Accumulator, Block, MetricSettings, Needs, Point, StandardsBlock, Status, N_METRICS,
 };
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
 use crate::state::K_LAG;
-use crate::weighting::Filters;
+use crate::weighting::{FilterSet, Filters};
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
 /// (and the damper's lag) or all (and Bouc–Wen's internal states or the MR
@@ -395,6 +395,9 @@ struct Deferred<R: Real> {
     /// Step index of the first kept point, and how many are kept.
     from: usize,
     len: usize,
+    /// What the metrics' columns read (`metrics.columns`): a signal nobody
+    /// reads is not stored, a filter nobody reads does not run.
+    needs: Needs,
     z0: [R; DEFER],
     z1: [R; DEFER],
     z2: [R; DEFER],
@@ -432,12 +435,13 @@ struct StepSignals<R: Real> {
 }
 
 impl<R: Real> Deferred<R> {
-    fn new() -> Box<Self> {
+    fn new(needs: Needs) -> Box<Self> {
         let zero = R::splat(0.0);
         let no = R::mask(false);
         Box::new(Deferred {
             from: 0,
             len: 0,
+            needs,
             z0: [zero; DEFER],
             z1: [zero; DEFER],
             z2: [zero; DEFER],
@@ -461,19 +465,30 @@ impl<R: Real> Deferred<R> {
     #[inline(always)]
     fn push<const SUMS: bool>(&mut self, p: StepSignals<R>) -> bool {
         let i = self.len;
+        let needs = &self.needs;
         if SUMS {
-            self.z0[i] = p.z0;
-            self.z1[i] = p.z1;
-            self.z2[i] = p.z2;
-            self.f2[i] = p.f2;
-            self.power[i] = p.power;
-            self.cmd[i] = p.cmd;
-            self.lifted[i] = p.lifted;
+            if needs.z2 || needs.stroke {
+                self.z2[i] = p.z2;
+            }
+            if needs.stroke {
+                self.z0[i] = p.z0;
+                self.z1[i] = p.z1;
+            }
+            if needs.power {
+                self.f2[i] = p.f2;
+                self.power[i] = p.power;
+                self.cmd[i] = p.cmd;
+                self.lifted[i] = p.lifted;
+            }
         }
-        self.v2[i] = p.v2;
-        self.a2[i] = p.a2;
-        self.f1[i] = p.f1;
-        if let Some((f, q)) = p.force {
+        if (SUMS && needs.motion) || needs.filters() {
+            self.v2[i] = p.v2;
+            self.a2[i] = p.a2;
+        }
+        if needs.f1 || needs.demod {
+            self.f1[i] = p.f1;
+        }
+        if let (true, Some((f, q))) = (needs.demod, p.force) {
             self.force[i] = f;
             self.force_q[i] = q;
         }
@@ -496,8 +511,15 @@ impl<R: Real> Deferred<R> {
         let len = self.len.min(DEFER);
         // The filters run from t = 0 (their transient is over when the
         // window opens), the sums from `first`.
-        if standards {
+        let needs = self.needs;
+        if standards && needs.filters() {
+            let want = FilterSet {
+                wk: needs.wk || needs.mtvv,
+                wd: needs.wd,
+                v_band: needs.v_band,
+            };
             filters.run(
+                want,
                 &self.a2[..len],
                 &self.v2[..len],
                 &mut self.a_wk[..len],
@@ -507,8 +529,10 @@ impl<R: Real> Deferred<R> {
         }
         let at = first.saturating_sub(self.from).min(len);
         if SUMS {
-            for i in at..len {
-                self.saturated[i] = self.cmd[i].le(range.0) | self.cmd[i].ge(range.1);
+            if needs.power {
+                for i in at..len {
+                    self.saturated[i] = self.cmd[i].le(range.0) | self.cmd[i].ge(range.1);
+                }
             }
             acc.record_block(&Block {
                 z0: &self.z0[at..len],
@@ -523,15 +547,17 @@ impl<R: Real> Deferred<R> {
                 lifted: &self.lifted[at..len],
             });
         }
-        acc.record_standards_block(&StandardsBlock {
-            f1: &self.f1[at..len],
-            force: &self.force[at..len],
-            force_q: &self.force_q[at..len],
-            a_wk: &self.a_wk[at..len],
-            a_wd: &self.a_wd[at..len],
-            v_band: &self.v_band[at..len],
-            step: (self.from + at) as f64,
-        });
+        if needs.f1 || needs.demod || needs.filters() {
+            acc.record_standards_block(&StandardsBlock {
+                f1: &self.f1[at..len],
+                force: &self.force[at..len],
+                force_q: &self.force_q[at..len],
+                a_wk: &self.a_wk[at..len],
+                a_wd: &self.a_wd[at..len],
+                v_band: &self.v_band[at..len],
+                step: (self.from + at) as f64,
+            });
+        }
         self.from += len;
         self.len = 0;
     }
@@ -557,6 +583,7 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
         demod_to: n,
         mtvv_len: (1.0 / s.dt).round().max(1.0) as usize,
         standards: s.metrics.standards,
+        columns: s.metrics.columns,
     }
 }
 
@@ -640,7 +667,7 @@ pub fn run<
     let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
     let has_force = s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
-    let mut deferred = Deferred::<R>::new();
+    let mut deferred = Deferred::<R>::new(acc.needs());
     let standards = s0.metrics.standards;
     let range = (law.range.lo, law.range.hi);
     // Step at which each lane diverged (0: not yet), as f64 so the check

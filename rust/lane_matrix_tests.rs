@@ -270,7 +270,7 @@ const MODEL_LAWS: [&str; 8] = [
 /// against width 1 only.
 const FORCES: [&str; 3] = ["harmonic", "unbalance", "recorded"];
 
-fn force(p: Params, name: &str) -> Params {
+pub(crate) fn force(p: Params, name: &str) -> Params {
     let p = p.with_opt("force.kind", name);
     match name {
         "harmonic" => p
@@ -296,7 +296,7 @@ fn force(p: Params, name: &str) -> Params {
 /// noisy law, every damper and contact,
 /// on a harmonic and a random foundation; the 2-1000 Hz ISO 10816 band and
 /// rigid group-1 zones on some, the standards' metrics off on others.
-fn force_cases() -> Vec<(String, Params)> {
+pub(crate) fn force_cases() -> Vec<(String, Params)> {
     let laws = ["passive", "hybrid-rate-delay-noise"];
     let mut out = Vec::new();
     for (i, (name, p)) in cases_of(&laws)
@@ -348,7 +348,7 @@ fn a_long_force_case_batch_equals_simulate_with_every_metric_finite() {
 }
 
 /// Every case's name and base parameters.
-fn cases() -> Vec<(String, Params)> {
+pub(crate) fn cases() -> Vec<(String, Params)> {
     cases_of(&LAWS)
 }
 
@@ -429,7 +429,7 @@ fn digest(rows: &[Vec<u64>]) -> u64 {
     h
 }
 
-fn simulate_case(p: &Params) -> Vec<Vec<u64>> {
+pub(crate) fn simulate_case(p: &Params) -> Vec<Vec<u64>> {
     (0..PER_CASE)
         .map(|i| {
             let r = simulate(&scenario_params(p, i), variation(i).1, 0).unwrap();
@@ -483,7 +483,7 @@ fn golden_bits_of_the_scalar_path() {
 
 /// One case's scenarios as one chunk (its gains and the command as swept
 /// columns, its seeds); `fast` = false forces the scalar path.
-fn batch_case(p: &Params, fast: bool) -> BatchOutput {
+pub(crate) fn batch_case(p: &Params, fast: bool) -> BatchOutput {
     let kp: Vec<f64> = (0..PER_CASE)
         .map(|i| {
             scenario_params(p, i)
@@ -528,7 +528,7 @@ fn batch_case(p: &Params, fast: bool) -> BatchOutput {
     run_batch_with(p, &cols, &seeds, fast).unwrap()
 }
 
-fn batch_bits(out: &BatchOutput) -> Vec<Vec<u64>> {
+pub(crate) fn batch_bits(out: &BatchOutput) -> Vec<Vec<u64>> {
     (0..out.status.len())
         .map(|i| {
             let m: Vec<f64> = (0..N_METRICS).map(|c| out.metrics[c][i]).collect();

@@ -37,6 +37,8 @@ pub use params::Params;
 pub use scenario::{simulate, Scenario, SimResult};
 
 #[cfg(test)]
+mod columns_tests;
+#[cfg(test)]
 mod force_tests;
 #[cfg(test)]
 pub(crate) mod lane_matrix_tests;

@@ -17,6 +17,23 @@ pub struct MetricConfig {
     pub v_lo: f64,
     /// Whether the standards' filtered metrics are computed (`metrics.standards`).
     pub standards: bool,
+    /// The metric columns computed and written (`metrics.columns`): bit i
+    /// for `METRIC_NAMES[i]` ([`ALL_COLUMNS`] when the key is not given).
+    pub columns: Columns,
+}
+
+/// A set of metric columns: bit i stands for `METRIC_NAMES[i]`.
+pub type Columns = u32;
+
+/// Every metric column (`metrics.columns` not given: today's output).
+pub const ALL_COLUMNS: Columns = (1 << N_METRICS) - 1;
+
+/// The column set of these metric names (unknown names are left out).
+pub fn columns_of(names: &[&str]) -> Columns {
+    names
+        .iter()
+        .filter_map(|n| METRIC_NAMES.iter().position(|m| m == n))
+        .fold(0, |set, i| set | 1 << i)
 }
 
 impl MetricConfig {
@@ -25,11 +42,114 @@ impl MetricConfig {
         let b = ISO10816_BANDS.iter().position(|x| *x == band).unwrap_or(0);
         let group = p.get("metrics.iso10816_group")? as usize;
         let rigid = p.pick("metrics.iso10816_support")? == "rigid";
+        let standards = p.pick("metrics.standards")? == "on";
+        let columns = match p.names("metrics.columns")? {
+            None => ALL_COLUMNS,
+            Some(names) => {
+                // A column the standards' filters make cannot be had without
+                // them: say so rather than write a column of NaN.
+                if let (false, Some(n)) = (
+                    standards,
+                    names.iter().find(|n| STANDARDS_METRICS.contains(n)),
+                ) {
+                    return Err(crate::error::Error::config(
+                        "metrics.columns",
+                        format!(
+                            "lists {n}, a metric of the standards' filters, with \
+                             metrics.standards = \"off\" (turn the standards on or drop {n})"
+                        ),
+                    ));
+                }
+                columns_of(&names)
+            }
+        };
         Ok(MetricConfig {
             zones: ISO10816_ZONES[group.clamp(1, 2) - 1][usize::from(!rigid)],
             v_lo: ISO10816_BAND_LO[b],
-            standards: p.pick("metrics.standards")? == "on",
+            standards,
+            columns,
         })
+    }
+}
+
+/// What a set of columns needs computed: one flag per group of running sums
+/// (each group one pass over a block of points, its few sums in registers;
+/// tested once per block), per standards' filter and per deferred signal.
+/// A derived metric needs its inputs' groups (transmissibility: z2 and z0;
+/// crest factor: the Wk sums; transmissibility_db: the demodulation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Needs {
+    /// z2_peak, z2_sq, z2_abs.
+    pub z2: bool,
+    /// v2_sq, a2_sq, a2_peak.
+    pub motion: bool,
+    /// stroke_peak, z0_sq.
+    pub stroke: bool,
+    /// f2_peak, energy, cmd_sum, saturated, lifted.
+    pub power: bool,
+    /// f1_sq, f1_peak.
+    pub f1: bool,
+    /// The force's demodulation (force_transmissibility and its dB).
+    pub demod: bool,
+    /// The ISO 10816 velocity band and its sum.
+    pub v_band: bool,
+    /// Wd and its sum.
+    pub wd: bool,
+    /// Wk and its sums (square, fourth power, peak).
+    pub wk: bool,
+    /// The MTVV's running window of a_wk².
+    pub mtvv: bool,
+}
+
+impl Needs {
+    /// The needs of `columns`; the standards' filtered metrics only with
+    /// `standards` on (off: NaN, as before the key existed).
+    pub fn of(columns: Columns, standards: bool) -> Needs {
+        let has = |names: &[&str]| columns & columns_of(names) != 0;
+        Needs {
+            z2: has(&["z2_peak", "z2_rms", "z2_abs_integral", "transmissibility"]),
+            motion: has(&["v2_rms", "a2_rms", "a2_peak"]),
+            stroke: has(&["stroke2_peak", "z0_rms", "transmissibility"]),
+            power: has(&[
+                "f2_peak",
+                "energy_dissipated",
+                "cmd_mean",
+                "saturation_fraction",
+                "contact_loss_fraction",
+            ]),
+            f1: has(&["f1_rms", "f1_peak"]),
+            demod: has(&["force_transmissibility", "transmissibility_db"]),
+            v_band: standards && has(&["v2_rms_iso10816", "iso10816_zone"]),
+            wd: standards && has(&["a2_wd_rms"]),
+            wk: standards && has(&["a2_wk_rms", "vdv", "crest_factor"]),
+            mtvv: standards && has(&["mtvv"]),
+        }
+    }
+
+    /// Every group of the step loop's sums (one fused pass).
+    pub fn all_sums(&self) -> bool {
+        self.z2 && self.motion && self.stroke && self.power
+    }
+
+    /// Some filter runs (its inputs a2, v2 are kept).
+    pub fn filters(&self) -> bool {
+        self.v_band || self.wd || self.wk || self.mtvv
+    }
+
+    /// The union of two lanes' needs.
+    fn or(self, o: Needs) -> Needs {
+        Needs {
+            z2: self.z2 | o.z2,
+            motion: self.motion | o.motion,
+            stroke: self.stroke | o.stroke,
+            power: self.power | o.power,
+            f1: self.f1 | o.f1,
+            demod: self.demod | o.demod,
+            v_band: self.v_band | o.v_band,
+            wd: self.wd | o.wd,
+            wk: self.wk | o.wk,
+            mtvv: self.mtvv | o.mtvv,
+        }
     }
 }
 
@@ -204,6 +324,15 @@ pub struct MetricSettings {
     /// Whether the standards' filtered metrics are computed (one value per
     /// block: rust/lanes.rs groups by it).
     pub standards: bool,
+    /// The metric columns computed (`metrics.columns`); the others are NaN
+    /// and their sums skipped.
+    pub columns: Columns,
+}
+
+impl MetricSettings {
+    pub fn needs(&self) -> Needs {
+        Needs::of(self.columns, self.standards)
+    }
 }
 
 /// The running sums of every metric, one per lane: the metrics' one copy of
@@ -214,6 +343,8 @@ pub struct Accumulator<R: Real> {
     count: u64,
     sums: Sums<R>,
     std: Standards<R>,
+    /// What the lanes' columns need (their union).
+    needs: Needs,
 }
 
 /// The running sums of the step loop's metrics (Copy: a block's pass keeps
@@ -257,8 +388,8 @@ struct Standards<R: Real> {
     ring_filled: usize,
     ring_sum: R,
     ring_max: R,
-    /// The standards' filtered metrics are kept (else only f1 and the demodulation).
-    on: bool,
+    /// Which of these sums run (the lanes' columns).
+    needs: Needs,
     /// Some lane demodulates (a single-tone force): without one the sums
     /// stay zero, so the block skips them.
     demod: bool,
@@ -277,20 +408,30 @@ impl<R: Real> Accumulator<R> {
     /// `mtvv_len` is the same: one time grid per block).
     pub fn new(settings: impl Fn(usize) -> MetricSettings) -> Self {
         let all: Vec<MetricSettings> = (0..R::WIDTH).map(&settings).collect();
-        let on = all[0].standards;
-        let len = if on { all[0].mtvv_len.max(1) } else { 1 };
+        let needs = all.iter().fold(Needs::default(), |n, s| n.or(s.needs()));
+        let len = if needs.mtvv {
+            all[0].mtvv_len.max(1)
+        } else {
+            1
+        };
         Accumulator {
             std: Standards {
                 demod_from: R::from_fn(|l| all[l].demod_from),
                 demod_to: R::from_fn(|l| all[l].demod_to),
                 ring: vec![R::splat(0.0); len],
-                on,
-                demod: all.iter().any(|s| s.demod_from < s.demod_to),
+                needs,
+                demod: needs.demod && all.iter().any(|s| s.demod_from < s.demod_to),
                 settings: all,
                 ..Standards::default()
             },
+            needs,
             ..Accumulator::default()
         }
+    }
+
+    /// What the lanes' columns need computed.
+    pub fn needs(&self) -> Needs {
+        self.needs
     }
 
     /// One point of the metrics of the step loop's state (a one-point [`Block`]).
@@ -312,34 +453,58 @@ impl<R: Real> Accumulator<R> {
     }
 
     /// Consecutive points, in order: the metrics' one copy of their sums.
-    /// The sums run in a few passes over the block, each keeping its few
-    /// running sums in registers (every sum still sees its points in order,
-    /// with the same operations: the bits of point by point).
+    /// Every group of sums runs when every column is wanted, in one pass
+    /// over the block; otherwise each wanted group runs as a pass of its own
+    /// and the others not at all (a slice of an unwanted group is not read).
+    /// Every sum sees its points in order with the same operations either
+    /// way: the bits of point by point.
     #[inline(always)]
     pub fn record_block(&mut self, b: &Block<R>) {
         let n = b.z2.len();
         self.count += n as u64;
-        let (z0s, z1s, z2s, v2s) = (&b.z0[..n], &b.z1[..n], &b.z2[..n], &b.v2[..n]);
-        let (a2s, f2s, pw, cmds) = (&b.a2[..n], &b.f2[..n], &b.damper_power[..n], &b.cmd[..n]);
-        let (sat, lift) = (&b.saturated[..n], &b.lifted[..n]);
+        // Every slice cut to n: the passes index them without bounds checks.
+        let b = &Block {
+            z0: &b.z0[..n],
+            z1: &b.z1[..n],
+            z2: &b.z2[..n],
+            v2: &b.v2[..n],
+            a2: &b.a2[..n],
+            f2: &b.f2[..n],
+            damper_power: &b.damper_power[..n],
+            cmd: &b.cmd[..n],
+            saturated: &b.saturated[..n],
+            lifted: &b.lifted[..n],
+        };
         let mut a = self.sums;
-        let (one, zero) = (R::splat(1.0), R::splat(0.0));
-        for i in 0..n {
-            let (z2, v2, a2, z0) = (z2s[i], v2s[i], a2s[i], z0s[i]);
-            let z2a = z2.abs();
-            a.z2_peak = peak(a.z2_peak, z2a);
-            a.z2_sq = z2.mul_add(z2, a.z2_sq);
-            a.z2_abs = a.z2_abs + z2a;
-            a.v2_sq = v2.mul_add(v2, a.v2_sq);
-            a.a2_sq = a2.mul_add(a2, a.a2_sq);
-            a.a2_peak = peak(a.a2_peak, a2.abs());
-            a.stroke_peak = peak(a.stroke_peak, (z2 - z1s[i]).abs());
-            a.z0_sq = z0.mul_add(z0, a.z0_sq);
-            a.f2_peak = peak(a.f2_peak, f2s[i].abs());
-            a.energy = a.energy + pw[i];
-            a.cmd_sum = a.cmd_sum + cmds[i];
-            a.saturated = a.saturated + R::select(sat[i], one, zero);
-            a.lifted = a.lifted + R::select(lift[i], one, zero);
+        let needs = self.needs;
+        if needs.all_sums() {
+            for i in 0..n {
+                a.z2_at(b, i);
+                a.motion_at(b, i);
+                a.stroke_at(b, i);
+                a.power_at(b, i);
+            }
+        } else {
+            if needs.z2 {
+                for i in 0..n {
+                    a.z2_at(b, i);
+                }
+            }
+            if needs.motion {
+                for i in 0..n {
+                    a.motion_at(b, i);
+                }
+            }
+            if needs.stroke {
+                for i in 0..n {
+                    a.stroke_at(b, i);
+                }
+            }
+            if needs.power {
+                for i in 0..n {
+                    a.power_at(b, i);
+                }
+            }
         }
         self.sums = a;
     }
@@ -406,13 +571,54 @@ impl<R: Real> Accumulator<R> {
     }
 }
 
+impl<R: Real> Sums<R> {
+    /// Point i of the z2 group.
+    #[inline(always)]
+    fn z2_at(&mut self, b: &Block<R>, i: usize) {
+        let z2 = b.z2[i];
+        let z2a = z2.abs();
+        self.z2_peak = peak(self.z2_peak, z2a);
+        self.z2_sq = z2.mul_add(z2, self.z2_sq);
+        self.z2_abs = self.z2_abs + z2a;
+    }
+
+    /// Point i of m2's velocity and acceleration.
+    #[inline(always)]
+    fn motion_at(&mut self, b: &Block<R>, i: usize) {
+        let (v2, a2) = (b.v2[i], b.a2[i]);
+        self.v2_sq = v2.mul_add(v2, self.v2_sq);
+        self.a2_sq = a2.mul_add(a2, self.a2_sq);
+        self.a2_peak = peak(self.a2_peak, a2.abs());
+    }
+
+    /// Point i of the stroke and the base motion.
+    #[inline(always)]
+    fn stroke_at(&mut self, b: &Block<R>, i: usize) {
+        let z0 = b.z0[i];
+        self.stroke_peak = peak(self.stroke_peak, (b.z2[i] - b.z1[i]).abs());
+        self.z0_sq = z0.mul_add(z0, self.z0_sq);
+    }
+
+    /// Point i of the forces, the command and the contact.
+    #[inline(always)]
+    fn power_at(&mut self, b: &Block<R>, i: usize) {
+        let (one, zero) = (R::splat(1.0), R::splat(0.0));
+        self.f2_peak = peak(self.f2_peak, b.f2[i].abs());
+        self.energy = self.energy + b.damper_power[i];
+        self.cmd_sum = self.cmd_sum + b.cmd[i];
+        self.saturated = self.saturated + R::select(b.saturated[i], one, zero);
+        self.lifted = self.lifted + R::select(b.lifted[i], one, zero);
+    }
+}
+
 impl<R: Real> Standards<R> {
     #[inline(always)]
     fn record_block(&mut self, b: &StandardsBlock<R>) {
         let n = b.f1.len();
         let f1s = &b.f1[..n];
+        let needs = self.needs;
         let (mut f1_sq, mut f1_peak) = (self.f1_sq, self.f1_peak);
-        if self.on {
+        if needs.f1 && needs.v_band && needs.wd {
             let (vb, wd) = (&b.v_band[..n], &b.a_wd[..n]);
             let (mut v_band_sq, mut wd_sq) = (self.v_band_sq, self.wd_sq);
             for i in 0..n {
@@ -424,9 +630,25 @@ impl<R: Real> Standards<R> {
             }
             (self.v_band_sq, self.wd_sq) = (v_band_sq, wd_sq);
         } else {
-            for &f1 in f1s {
-                f1_sq = f1.mul_add(f1, f1_sq);
-                f1_peak = peak(f1_peak, f1.abs());
+            if needs.f1 {
+                for &f1 in f1s {
+                    f1_sq = f1.mul_add(f1, f1_sq);
+                    f1_peak = peak(f1_peak, f1.abs());
+                }
+            }
+            if needs.v_band {
+                let mut v_band_sq = self.v_band_sq;
+                for &v in &b.v_band[..n] {
+                    v_band_sq = v.mul_add(v, v_band_sq);
+                }
+                self.v_band_sq = v_band_sq;
+            }
+            if needs.wd {
+                let mut wd_sq = self.wd_sq;
+                for &w in &b.a_wd[..n] {
+                    wd_sq = w.mul_add(w, wd_sq);
+                }
+                self.wd_sq = wd_sq;
             }
         }
         (self.f1_sq, self.f1_peak) = (f1_sq, f1_peak);
@@ -444,10 +666,21 @@ impl<R: Real> Standards<R> {
             }
             (self.dem_f, self.dem_q, self.dem_p) = (dem_f, dem_q, dem_p);
         }
-        if !self.on {
+        if !(needs.wk || needs.mtvv) {
             return;
         }
         let wk = &b.a_wk[..n];
+        if !needs.mtvv {
+            let (mut wk_sq, mut wk_4, mut wk_peak) = (self.wk_sq, self.wk_4, self.wk_peak);
+            for &a_wk in wk {
+                let wk2 = a_wk * a_wk;
+                wk_sq = wk_sq + wk2;
+                wk_4 = wk2.mul_add(wk2, wk_4);
+                wk_peak = peak(wk_peak, a_wk.abs());
+            }
+            (self.wk_sq, self.wk_4, self.wk_peak) = (wk_sq, wk_4, wk_peak);
+            return;
+        }
         let (mut wk_sq, mut wk_4, mut wk_peak) = (self.wk_sq, self.wk_4, self.wk_peak);
         let (mut ring_sum, mut ring_max) = (self.ring_sum, self.ring_max);
         let len = self.ring.len();
@@ -582,7 +815,8 @@ impl Metrics {
         let z0_rms = (self.z0_sq / n).sqrt();
         let [f1_rms, f1_peak, ft, ft_db, v_band, zone, wk, wd, vdv, crest, mtvv] =
             self.std.finish(n, dt);
-        [
+        let columns = self.std.settings.map_or(ALL_COLUMNS, |s| s.columns);
+        let mut out = [
             self.z2_peak,
             z2_rms,
             self.z2_abs * dt,
@@ -612,6 +846,12 @@ impl Metrics {
             vdv,
             crest,
             mtvv,
-        ]
+        ];
+        for (i, v) in out.iter_mut().enumerate() {
+            if columns & 1 << i == 0 {
+                *v = f64::NAN;
+            }
+        }
+        out
     }
 }

@@ -170,4 +170,55 @@ impl Params {
             )),
         }
     }
+
+    /// A names key's list (`Type::Names`: names of its set, none twice, at
+    /// least one), given as one option of comma-separated names; None when
+    /// absent (the key's "unset" default).
+    pub fn names(&self, key: &str) -> Result<Option<Vec<&'static str>>> {
+        let spec = Self::spec(key)?;
+        let Type::Names(allowed) = spec.ty else {
+            return Err(Error::config(
+                key,
+                "is not a list of names in the core's schema",
+            ));
+        };
+        let Some(v) = self.opt(key) else {
+            return Ok(None);
+        };
+        let given: Vec<&str> = if v.is_empty() {
+            Vec::new()
+        } else {
+            v.split(',').collect()
+        };
+        check_names(key, allowed, &given).map(Some)
+    }
+}
+
+/// The rule of a `Type::Names` key: a non-empty list of distinct names of
+/// `allowed` (the messages Python's loader gives too).
+pub fn check_names(
+    key: &str,
+    allowed: &[&'static str],
+    given: &[&str],
+) -> Result<Vec<&'static str>> {
+    if given.is_empty() {
+        return Err(Error::config(
+            key,
+            "must be a non-empty list of names, got []",
+        ));
+    }
+    let mut out: Vec<&'static str> = Vec::with_capacity(given.len());
+    for g in given {
+        let Some(name) = allowed.iter().find(|a| **a == *g) else {
+            return Err(Error::config(
+                key,
+                format!("unknown name {g:?} (must be one of {})", allowed.join(", ")),
+            ));
+        };
+        if out.contains(name) {
+            return Err(Error::config(key, format!("must not list {g:?} twice")));
+        }
+        out.push(name);
+    }
+    Ok(out)
 }

@@ -13,7 +13,7 @@ use pyo3::types::{PyDict, PyList};
 use crate::batch::run_batch;
 use crate::damper::{Damper, BOUC_WEN_PRESETS};
 use crate::error::Error;
-use crate::metrics::{METRIC_DEFINITIONS, METRIC_NAMES, METRIC_UNITS};
+use crate::metrics::{Columns, MetricConfig, METRIC_DEFINITIONS, METRIC_NAMES, METRIC_UNITS};
 use crate::model::{Plant, RK4_STABILITY_LIMIT};
 use crate::params::Params;
 use crate::scenario::{simulate, Scenario};
@@ -69,6 +69,12 @@ fn to_params(
     Ok(p)
 }
 
+/// The metric columns these params select (`metrics.columns`): the only
+/// ones handed back.
+fn selected(p: &Params) -> PyResult<Columns> {
+    Ok(MetricConfig::from_params(p)?.columns)
+}
+
 /// Builds (but does not run) a scenario: the core's own validation, so a
 /// config error is caught before anything is written.
 #[pyfunction(name = "check")]
@@ -96,9 +102,12 @@ fn simulate_py<'py>(
 ) -> PyResult<(Bound<'py, PyDict>, Option<Bound<'py, PyDict>>)> {
     let p = to_params(options, params, arrays)?;
     let result = detached(py, || simulate(&p, seed, every))?;
+    let columns = selected(&p)?;
     let metrics = PyDict::new(py);
-    for (name, value) in METRIC_NAMES.iter().zip(result.metrics) {
-        metrics.set_item(name, value)?;
+    for (i, (name, value)) in METRIC_NAMES.iter().zip(result.metrics).enumerate() {
+        if columns & 1 << i != 0 {
+            metrics.set_item(name, value)?;
+        }
     }
     metrics.set_item("status", result.status.as_str())?;
     metrics.set_item("diverged_at", result.diverged_at)?;
@@ -134,9 +143,12 @@ fn run_batch_py<'py>(
         .collect::<PyResult<_>>()?;
     let seeds = seeds.as_slice()?;
     let out = detached(py, || run_batch(&p, &cols, seeds))?;
+    let columns = selected(&p)?;
     let d = PyDict::new(py);
-    for (name, col) in METRIC_NAMES.iter().zip(out.metrics) {
-        d.set_item(name, col.into_pyarray(py))?;
+    for (i, (name, col)) in METRIC_NAMES.iter().zip(out.metrics).enumerate() {
+        if columns & 1 << i != 0 {
+            d.set_item(name, col.into_pyarray(py))?;
+        }
     }
     d.set_item("status", out.status.into_pyarray(py))?;
     d.set_item("diverged_at", out.diverged_at.into_pyarray(py))?;
@@ -178,7 +190,7 @@ fn schema_py(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
             let d = PyDict::new(py);
             d.set_item("name", k.name)?;
             d.set_item("type", k.ty.name())?;
-            if let Type::Choice(c) = k.ty {
+            if let Type::Choice(c) | Type::Names(c) = k.ty {
                 d.set_item("choices", c.to_vec())?;
             } else {
                 d.set_item("choices", py.None())?;

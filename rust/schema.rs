@@ -13,6 +13,7 @@
 use crate::damper::BOUC_WEN_PRESETS;
 use crate::disturbance::{DEFAULT_N_COMPONENTS, KINDS, MAX_N_COMPONENTS};
 use crate::force::{FORCE_COLUMNS, FORCE_KINDS};
+use crate::metrics::METRIC_NAMES;
 use crate::weighting::{ISO10816_BANDS, ISO10816_SUPPORTS};
 
 /// What a key holds.
@@ -32,6 +33,9 @@ pub enum Type {
     Integers,
     /// An array of tables; its fields are the keys named `<this>.<field>`.
     Tables,
+    /// A non-empty list of distinct names from a fixed set (handed to the
+    /// core as one option, the names joined by commas).
+    Names(&'static [&'static str]),
 }
 
 impl Type {
@@ -44,6 +48,7 @@ impl Type {
             Type::Path => "path",
             Type::Integers => "integers",
             Type::Tables => "tables",
+            Type::Names(_) => "names",
         }
     }
 }
@@ -545,6 +550,8 @@ const METRICS: &[Key] = &[
         .typed(Type::Integer),
     choice("iso10816_support", &ISO10816_SUPPORTS, Default::Text("flexible"), "ISO 10816-3 support class: rigid or flexible (a resilient mount is flexible)"),
     choice("standards", &["on", "off"], Default::Text("on"), "off: skip the ISO 2631-1 / ISO 10816 filters (their metrics NaN) for speed"),
+    num("columns", FINITE, unset("every metric"), "", "metric columns to compute and write (a list of metric names; the kernel skips the rest); one list for the whole run")
+        .typed(Type::Names(&METRIC_NAMES)),
 ];
 
 pub static SECTIONS: &[Section] = &[
@@ -601,7 +608,7 @@ pub static SECTIONS: &[Section] = &[
         selector: None,
         in_case: true,
         optional: true,
-        doc: "settings of the standards' metrics (ISO 10816-3)",
+        doc: "which metrics are computed, and settings of the standards' metrics (ISO 10816-3)",
         keys: METRICS,
     },
 ];

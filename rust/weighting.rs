@@ -291,30 +291,82 @@ impl<R: Real> Filters<R> {
     /// [`Self::step`] over consecutive samples a2[i], v2[i] into a_wk[i],
     /// a_wd[i], v_band[i]: the same operations per sample, run as three
     /// passes (band limiting; the weightings; the velocity band) so each
-    /// keeps its few sections' states in registers.
+    /// keeps its few sections' states in registers. Only the outputs in
+    /// `want` are made (the others' sections do not run, their slices are
+    /// left as they were); each output's bits do not depend on the others.
     #[inline(always)]
-    pub fn run(&mut self, a2: &[R], v2: &[R], a_wk: &mut [R], a_wd: &mut [R], v_band: &mut [R]) {
+    pub fn run(
+        &mut self,
+        want: FilterSet,
+        a2: &[R],
+        v2: &[R],
+        a_wk: &mut [R],
+        a_wd: &mut [R],
+        v_band: &mut [R],
+    ) {
         let n = a2.len();
         let (a2, v2) = (&a2[..n], &v2[..n]);
         let (a_wk, a_wd, v_band) = (&mut a_wk[..n], &mut a_wd[..n], &mut v_band[..n]);
-        let (mut hp, mut lp) = (self.band_hp, self.band_lp);
-        for i in 0..n {
-            a_wk[i] = lp.step(hp.step(a2[i]));
+        if want.wk || want.wd {
+            let (mut hp, mut lp) = (self.band_hp, self.band_lp);
+            for i in 0..n {
+                a_wk[i] = lp.step(hp.step(a2[i]));
+            }
+            (self.band_hp, self.band_lp) = (hp, lp);
         }
-        (self.band_hp, self.band_lp) = (hp, lp);
-        let (mut wk_t, mut wk_s, mut wd_t) = (self.wk_t, self.wk_s, self.wd_t);
-        for i in 0..n {
-            let band = a_wk[i];
-            a_wk[i] = wk_s.step(wk_t.step(band));
-            a_wd[i] = wd_t.step(band);
+        match (want.wk, want.wd) {
+            (true, true) => {
+                let (mut wk_t, mut wk_s, mut wd_t) = (self.wk_t, self.wk_s, self.wd_t);
+                for i in 0..n {
+                    let band = a_wk[i];
+                    a_wk[i] = wk_s.step(wk_t.step(band));
+                    a_wd[i] = wd_t.step(band);
+                }
+                (self.wk_t, self.wk_s, self.wd_t) = (wk_t, wk_s, wd_t);
+            }
+            (true, false) => {
+                let (mut wk_t, mut wk_s) = (self.wk_t, self.wk_s);
+                for x in a_wk.iter_mut() {
+                    *x = wk_s.step(wk_t.step(*x));
+                }
+                (self.wk_t, self.wk_s) = (wk_t, wk_s);
+            }
+            (false, true) => {
+                let mut wd_t = self.wd_t;
+                for i in 0..n {
+                    a_wd[i] = wd_t.step(a_wk[i]);
+                }
+                self.wd_t = wd_t;
+            }
+            (false, false) => {}
         }
-        (self.wk_t, self.wk_s, self.wd_t) = (wk_t, wk_s, wd_t);
-        let (mut hp, mut lp) = (self.v_hp, self.v_lp);
-        for i in 0..n {
-            v_band[i] = lp.step(hp.step(v2[i]));
+        if want.v_band {
+            let (mut hp, mut lp) = (self.v_hp, self.v_lp);
+            for i in 0..n {
+                v_band[i] = lp.step(hp.step(v2[i]));
+            }
+            (self.v_hp, self.v_lp) = (hp, lp);
         }
-        (self.v_hp, self.v_lp) = (hp, lp);
     }
+}
+
+/// Which outputs of [`Filters::run`] are wanted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FilterSet {
+    /// a_wk (ISO 2631-1 Wk).
+    pub wk: bool,
+    /// a_wd (ISO 2631-1 Wd).
+    pub wd: bool,
+    /// v_band (ISO 10816).
+    pub v_band: bool,
+}
+
+impl FilterSet {
+    pub const ALL: FilterSet = FilterSet {
+        wk: true,
+        wd: true,
+        v_band: true,
+    };
 }
 
 #[cfg(test)]

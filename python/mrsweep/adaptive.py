@@ -155,6 +155,9 @@ def run_until(
     cfg0 = load_config(config)
     if metric not in _metric_names():
         raise ConfigError("--until", f"unknown metric {metric!r}")
+    from mrsweep.output import pick_objective
+
+    pick_objective(metric, cfg0.metric_columns, "--until")
     if not 0 < rel < 1:
         raise ConfigError("--until", f"REL must be in (0, 1), got {rel!r}")
     r0 = cfg0.replications

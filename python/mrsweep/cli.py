@@ -188,9 +188,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     r.add_argument(
         "--objective",
         choices=metrics,
-        default=objective,
+        default=None,
         metavar="METRIC",
-        help="metric the summary's best scenario minimises",
+        help=f"metric the summary's best scenario minimises (default: {objective}, "
+        "or the first of metrics.columns without it)",
     )
 
     v = command_parser(
@@ -228,9 +229,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     rep.add_argument(
         "--objective",
         choices=metrics,
-        default=objective,
+        default=None,
         metavar="METRIC",
-        help=objective_help,
+        help=f"{objective_help} (default: {objective}, or the run's first metric column "
+        "without it)",
     )
 
     t = command_parser(
@@ -390,11 +392,13 @@ def cmd_verify(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from mrsweep.config import load_config
     from mrsweep.errors import ConfigError
-    from mrsweep.output import format_summary, summarize
+    from mrsweep.output import format_summary, pick_objective, summarize
     from mrsweep.runner import ChunkError, sweep
 
     cfg = load_config(args.config)
     root = Path(args.output) if args.output is not None else Path(cfg.output)
+    # An objective the run does not compute: refused before anything runs.
+    pick_objective(args.objective, cfg.metric_columns)
     run: Callable[..., Path] = sweep
     if args.until is not None:  # adaptive stopping (mrsweep.adaptive)
         from functools import partial
@@ -402,6 +406,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from mrsweep.adaptive import parse_until, run_until
 
         metric, rel = parse_until(args.until)
+        pick_objective(metric, cfg.metric_columns, "--until")
         log = partial(print, file=sys.stderr, flush=True)
         cap = args.max_replications
         run = partial(run_until, metric=metric, rel=rel, max_replications=cap, log=log)
@@ -491,6 +496,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     lines.append(head + f"): {res.status} — {res.message}")
     width = max(len(m) for m in METRIC_UNITS)
     for name, unit in METRIC_UNITS.items():
+        if name not in res.metrics:
+            continue  # not in metrics.columns: not computed
         value = res.metrics[name]
         if name == "iso10816_zone" and value in (1.0, 2.0, 3.0, 4.0):
             unit = f"(zone {'ABCD'[int(value) - 1]})"  # the column codes A..D as 1..4

@@ -270,6 +270,11 @@ def plan(
         case = copy.deepcopy(case)
         # The base-motion response of the mount: without the machine's own force.
         case.pop("force", None)
+        # The two columns the sweep reads: the kernel skips every other metric.
+        case["metrics"] = {
+            **case.get("metrics", {}),
+            "columns": ["transmissibility", "contact_loss_fraction"],
+        }
         case["disturbance"] = {
             "kind": "harmonic",
             "amplitude": _amplitude(case.get("disturbance", {})),

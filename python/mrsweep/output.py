@@ -14,9 +14,11 @@ only ever sees complete files.
 The scenario table's columns: ``scenario_id`` (int64), ``case`` (dictionary of
 all the run's case names, in case order), ``point_id``, ``replicate`` (int64),
 ``seed`` (uint64), one float64 column per swept key (its dotted path), the
-metrics of the README's metric table in ``METRIC_NAMES`` order, ``status`` (dictionary "ok" /
+metrics of the README's metric table in ``METRIC_NAMES`` order — those of
+``metrics.columns`` only, when the config gives it (``Config.metric_columns``;
+the manifest's ``"metrics"`` lists them) — ``status`` (dictionary "ok" /
 "diverged") and ``diverged_at`` (s; NaN when ok). Units are in each Arrow
-field's metadata under ``b"unit"``.
+field's metadata under ``b"unit"``, definitions under ``b"definition"``.
 """
 
 from __future__ import annotations
@@ -125,7 +127,9 @@ def scenario_schema(cfg: Any) -> pa.Schema:
     ]
     fields += [_field(k, pa.float64(), key_unit(k, cfg.cases)) for k in cfg.swept_keys]
     units = metric_units(cfg.cases)
-    fields += [_field(m, pa.float64(), units[m], METRIC_DEFINITIONS[m]) for m in METRIC_NAMES]
+    fields += [
+        _field(m, pa.float64(), units[m], METRIC_DEFINITIONS[m]) for m in metric_columns(cfg)
+    ]
     fields += [_field("status", dict_type, ""), _field("diverged_at", pa.float64(), "s")]
     meta = {
         b"mrsweep.config_hash": cfg.hash.encode(),
@@ -174,6 +178,34 @@ def _strings(names: list[str]) -> pa.Array:
     )
 
 
+def metric_columns(cfg: Any) -> tuple[str, ...]:
+    """The metric columns ``cfg`` writes (``metrics.columns``; every metric by default)."""
+    return tuple(getattr(cfg, "metric_columns", METRIC_NAMES))
+
+
+def written_metrics(manifest: Mapping[str, Any]) -> tuple[str, ...]:
+    """The metric columns a run's tables hold (its manifest's ``"metrics"``)."""
+    return tuple(manifest.get("metrics", METRIC_NAMES))
+
+
+def pick_objective(objective: str | None, present: Iterable[str], key: str = "--objective") -> str:
+    """The metric a summary, report or tuner minimises: ``objective`` when
+    given (a ConfigError naming ``key`` unless the run writes it), else
+    DEFAULT_OBJECTIVE, or the first column written when the run has not it."""
+    present = tuple(present)
+    if objective is None:
+        return DEFAULT_OBJECTIVE if DEFAULT_OBJECTIVE in present or not present else present[0]
+    if objective not in METRIC_NAMES:
+        raise ConfigError(key, f"must be one of {', '.join(METRIC_NAMES)}, got {objective!r}")
+    if objective not in present:
+        raise ConfigError(
+            key,
+            f"{objective!r} is not among the metric columns computed (metrics.columns = "
+            f"[{', '.join(present)}]): add it there or pick one of those",
+        )
+    return objective
+
+
 class TableBuilder:
     """Builds a chunk's Arrow table from its ids and the core's output columns."""
 
@@ -184,6 +216,7 @@ class TableBuilder:
         self.case_names = _strings([c.name for c in cfg.cases])
         self.case_pos = {id(c): i for i, c in enumerate(cfg.cases)}
         self.status_names = _strings(list(STATUS_NAMES))
+        self.metrics = metric_columns(cfg)
 
     def table(self, chunk: Any, out: Mapping[str, Any]) -> pa.Table:
         n = len(chunk)
@@ -206,7 +239,7 @@ class TableBuilder:
             _numeric(chunk.seed, np.uint64, pa.uint64()),
         ]
         cols += [_numeric(swept[k], np.float64, pa.float64()) for k in self.keys]
-        for m in METRIC_NAMES:
+        for m in self.metrics:
             col = np.asarray(out[m], dtype=np.float64)
             if col.shape != (n,):
                 raise RuntimeError(f"the core returned {col.shape} values of {m} for {n} scenarios")
@@ -380,10 +413,10 @@ class Manifest:
                 for c in cfg.cases
             ],
             "swept_keys": list(cfg.swept_keys),
-            "metrics": list(METRIC_NAMES),
+            "metrics": list(metric_columns(cfg)),
             "units": {
                 **{k: key_unit(k, cfg.cases) for k in cfg.swept_keys},
-                **metric_units(cfg.cases),
+                **{m: u for m, u in metric_units(cfg.cases).items() if m in metric_columns(cfg)},
                 "diverged_at": "s",
             },
             "chunk_size": chunk_size,
@@ -698,7 +731,7 @@ def _table_columns(manifest: Mapping[str, Any]) -> list[str]:
     return [
         *ID_COLUMNS,
         *manifest.get("swept_keys", []),
-        *manifest.get("metrics", METRIC_NAMES),
+        *written_metrics(manifest),
         "status",
         "diverged_at",
     ]
@@ -813,15 +846,17 @@ class Summary:
     manifest: dict[str, Any]
 
 
-def summarize(root: Path, objective: str = DEFAULT_OBJECTIVE) -> Summary:
+def summarize(root: Path, objective: str | None = DEFAULT_OBJECTIVE) -> Summary:
     """Counts and the best scenario (lowest ``objective`` among "ok" ones), read
-    part by part so memory stays flat."""
-    if objective not in METRIC_NAMES:
+    part by part so memory stays flat. ``objective`` must be a column the run
+    wrote; None: DEFAULT_OBJECTIVE, or the run's first metric column without it."""
+    if objective is not None and objective not in METRIC_NAMES:
         raise ConfigError(
             "objective", f"must be one of {', '.join(METRIC_NAMES)}, got {objective!r}"
         )
     root = Path(root)
     manifest = read_manifest(root)
+    objective = pick_objective(objective, written_metrics(manifest), "objective")
     swept = list(manifest.get("swept_keys", []))
     n = diverged = 0
     best: dict[str, Any] | None = None

@@ -278,7 +278,13 @@ def run_sensitivity(
 
     from mrsweep.config import load_config
     from mrsweep.errors import MrsweepWarning
-    from mrsweep.output import METRIC_NAMES, read_manifest, read_results
+    from mrsweep.output import (
+        METRIC_NAMES,
+        pick_objective,
+        read_manifest,
+        read_results,
+        written_metrics,
+    )
     from mrsweep.report import _restore_floats
 
     if metric not in METRIC_NAMES:
@@ -295,6 +301,7 @@ def run_sensitivity(
     names = [c.name for c in cfg.cases]
     if case is not None and case not in names:
         raise ConfigError("--case", f"no case {case!r} in the run (cases: {', '.join(names)})")
+    pick_objective(metric, written_metrics(manifest), "--metric")
     keys = list(cfg.design.keys)
     df = read_results(root, columns=["case", "point_id", "replicate", "status", metric])
     n_design = cfg.design.n_rows

@@ -448,6 +448,10 @@ def tune(
     if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 2:
         raise ConfigError("--budget", f"must be an integer >= 2, got {budget!r}")
     cfg0 = load_config(config)
+    # The objective must be a column the config computes (metrics.columns).
+    from mrsweep.output import pick_objective
+
+    pick_objective(objective, cfg0.metric_columns)
     case0 = _pick_case(cfg0, case)
     keys = _tuned_keys(case0) if keys is None else _explicit_keys(case0, keys)
     if not keys:

@@ -190,6 +190,9 @@ class Config:
     chunk_size: int | None = field(repr=False)
     swept_keys: list[str] = field(repr=False)
     design: Design | None = field(default=None, repr=False)
+    #: The metric columns the run computes and writes (``metrics.columns``,
+    #: in the core's METRIC_NAMES order; default: every metric).
+    metric_columns: tuple[str, ...] = field(default=tuple(_core.METRIC_NAMES), repr=False)
 
     def case(self, name: str) -> Case:
         for c in self.cases:
@@ -375,6 +378,7 @@ def _build(
     swept: list[str] = []
     for c in cases:
         swept += [a.key for a in c.axes if a.key not in swept]
+    columns = _metric_columns(cases)
 
     resolved = {"run": run.resolved, "case": resolved_cases}
     if ctx.design is not None:
@@ -403,8 +407,27 @@ def _build(
         chunk_size=run.chunk_size,
         swept_keys=swept,
         design=ctx.design,
+        metric_columns=columns,
     )
     return cfg, extents
+
+
+def _metric_columns(cases: list[Case]) -> tuple[str, ...]:
+    """``metrics.columns`` of the run, in METRIC_NAMES order: one list for
+    every case, since the run writes one table."""
+    every = ",".join(_core.METRIC_NAMES)
+    given = {c.name: c.options.get("metrics.columns", every) for c in cases}
+    first = cases[0].name
+    for name, cols in given.items():
+        if set(cols.split(",")) != set(given[first].split(",")):
+            raise ConfigError(
+                f"case.{name}.metrics.columns" if name != first else "metrics.columns",
+                "must be the same in every case (the run writes one table): "
+                f"case {first!r} has [{given[first]}], case {name!r} [{cols}]",
+                name,
+            )
+    chosen = set(given[first].split(","))
+    return tuple(m for m in _core.METRIC_NAMES if m in chosen)
 
 
 def _seed_of(top: dict[str, Any]) -> int:

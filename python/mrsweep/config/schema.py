@@ -78,7 +78,16 @@ class Str:
     default: Any = REQUIRED
 
 
-Spec = Num | Int | Str
+@dataclass(frozen=True)
+class Names:
+    """A non-empty list of distinct names from ``choices`` (``metrics.columns``);
+    handed to the core as one option, the names joined by commas."""
+
+    choices: tuple[str, ...]
+    default: Any = None
+
+
+Spec = Num | Int | Str | Names
 
 
 @dataclass(frozen=True)
@@ -114,6 +123,8 @@ def _spec(k: Mapping[str, Any]) -> Spec | None:
         return Str(tuple(k["choices"]), default)
     if k["type"] in ("text", "path"):
         return Str(None, default)
+    if k["type"] == "names":
+        return Names(tuple(k["choices"]), default)
     return None  # integers, tables: parsed by their section's code
 
 

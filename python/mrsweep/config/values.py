@@ -13,7 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from mrsweep.config.schema import AXIS_FORMS, DRAW_BLOCK, MAX_AXIS_LEN, REQUIRED, Int, Num, Str
+from mrsweep.config.schema import (
+    AXIS_FORMS,
+    DRAW_BLOCK,
+    MAX_AXIS_LEN,
+    REQUIRED,
+    Int,
+    Names,
+    Num,
+    Str,
+)
 from mrsweep.design import NEW_DISTRIBUTIONS, Design, parse_distribution
 from mrsweep.errors import ConfigError, UnknownKeyError
 from mrsweep.grid import Axis, draw
@@ -263,6 +272,31 @@ def parse_str(spec: Str, raw: object, key: str) -> str:
     return raw
 
 
+def parse_names(spec: Names, raw: object, key: str) -> list[str]:
+    """A list of distinct names of ``spec.choices``, at least one (the core's
+    rule, ``params::check_names``, with its messages)."""
+    if isinstance(raw, tuple):
+        raw = list(raw)
+    if isinstance(raw, dict):
+        raise ConfigError(key, "cannot be swept (a list of names)")
+    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+        raise ConfigError(key, f"must be a list of names, got {show(raw)}")
+    if not raw:
+        raise ConfigError(key, "must be a non-empty list of names, got []")
+    seen: list[str] = []
+    for x in raw:
+        if x not in spec.choices:
+            near = _nearest(x, list(spec.choices))
+            hint = f"; did you mean {near!r}?" if near else ""
+            raise ConfigError(
+                key, f"unknown name {x!r} (must be one of {', '.join(spec.choices)}){hint}"
+            )
+        if x in seen:
+            raise ConfigError(key, f"must not list {x!r} twice")
+        seen.append(x)
+    return seen
+
+
 # ---------------------------------------------------------------- sections
 
 
@@ -319,6 +353,10 @@ def parse_section(
             s = parse_str(spec, value, name_of(k))
             vals.options[dotted] = s
             out[k] = s
+        elif isinstance(spec, Names):
+            names = parse_names(spec, value, name_of(k))
+            vals.options[dotted] = ",".join(names)
+            out[k] = names
         elif isinstance(spec, Int):
             i = parse_int(spec, value, name_of(k))
             vals.ints[dotted] = i
