@@ -72,7 +72,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mrsweep import stats
+from mrsweep import _core, stats
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.frf import analytic_transmissibility, frequency_response
 from mrsweep.output import (
@@ -82,6 +82,7 @@ from mrsweep.output import (
     command_unit,
     key_unit,
     metric_units,
+    pick_objective,
 )
 
 OBJECTIVE = DEFAULT_OBJECTIVE
@@ -324,6 +325,8 @@ def _relative(ref: pd.DataFrame | None, frame: pd.DataFrame) -> dict[str, Any] |
         return None
     out = {}
     for m in SIDE_BY_SIDE:
+        if m not in frame:
+            continue  # not in metrics.columns
         a, b = _pairs(ref, frame, m)
         r = b / a
         out[m] = _quantiles(r[np.isfinite(r)])
@@ -339,9 +342,20 @@ def _point_stats(frame: pd.DataFrame, objective: str, info: CaseInfo) -> dict[st
         "ok": int(ok.sum()),
         "diverged": int((frame["status"] == "diverged").sum()),
     }
-    for m in dict.fromkeys([OBJECTIVE, "z2_peak", objective]):
+    for m in _shown(frame, objective):
         out[m] = _quantiles(frame.loc[ok, m].to_numpy())
     return out
+
+
+def _shown(frame: pd.DataFrame, objective: str) -> list[str]:
+    """The metrics the main table shows that the run wrote (metrics.columns)."""
+    return [m for m in dict.fromkeys([OBJECTIVE, "z2_peak", objective]) if m in frame]
+
+
+def _missing(df: pd.DataFrame) -> list[str]:
+    """The report's metrics the run did not write (not in its metrics.columns)."""
+    wanted = dict.fromkeys([OBJECTIVE, "z2_peak", *SIDE_BY_SIDE, *FORCE_METRICS])
+    return [m for m in wanted if m not in df]
 
 
 def summarise(
@@ -392,9 +406,7 @@ def summarise(
                 "point_count": best["count"],
                 "point_ok": best["ok"],
                 "point_diverged": best["diverged"],
-                OBJECTIVE: best[OBJECTIVE],
-                "z2_peak": best["z2_peak"],
-                objective: best[objective],
+                **{m: best[m] for m in _shown(frame, objective)},
                 "reference": ref.name if ref is not None else None,
                 "best_passive": best_passive.name if best_passive is not None else None,
             }
@@ -411,7 +423,7 @@ def summarise(
                 m: stats.confidence(
                     frame.loc[ok, m].to_numpy(), precision, samples_per_replication=per_rep
                 )
-                for m in dict.fromkeys([OBJECTIVE, "z2_peak", objective])
+                for m in _shown(frame, objective)
             }
             for label, other, of in (
                 ("reference", ref_frame, ref),
@@ -424,10 +436,15 @@ def summarise(
             if len(points) > 1:
                 entry["grid"] = points
             cases.append(entry)
+    missing = _missing(df)
     return {
         "name": cfg.name,
         "config_hash": cfg.hash,
         "objective": objective,
+        "metrics": [m for m in _core.METRIC_NAMES if m in df],
+        # The report's metrics the run did not compute: their cells show "–",
+        # their panels are skipped (a note in summary.md says so).
+        "missing_metrics": missing,
         "replications": cfg.replications,
         "design_rows": per_rep if cfg.design is not None else None,  # used per point
         "precision": precision,
@@ -518,7 +535,8 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
                 name += f" (best of {c['points']} points: {sw})"
             lines.append(
                 f"| {name} | {c['law']} | {c['damper']} | {c['point_count']} | {c['point_ok']} | "
-                f"{c['point_diverged']} | {_band(c[OBJECTIVE], MM)} | {_band(c['z2_peak'], MM)} | "
+                f"{c['point_diverged']} | {_band(c.get(OBJECTIVE), MM)} | "
+                f"{_band(c.get('z2_peak'), MM)} | "
                 f"{_band(c['ratio_vs_reference'])} | {_band(c['ratio_vs_best_passive'])} |"
             )
         lines.append("")
@@ -527,6 +545,12 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
         if obj != OBJECTIVE:
             lines += [f"`{obj}`: " + "; ".join(f"{c['name']} {_band(c[obj])}" for c in rows), ""]
     notes = []
+    if summary.get("missing_metrics"):
+        notes.append(
+            "Not computed by this run (`metrics.columns`): "
+            + ", ".join(f"`{m}`" for m in summary["missing_metrics"])
+            + "; their cells show –, and the panels that need them are skipped."
+        )
     if any(c["idealised"] for c in summary["cases"]):
         notes.append(
             "Cases marked *idealised* let the damper coefficient go negative or unbounded: that is an "
@@ -539,6 +563,7 @@ def write_markdown(summary: dict[str, Any], path: Path, figures: dict[str, list[
             "disturbances is unusable whatever its median."
         )
     lines += _machine_force_table(summary.get("machine_force", []))
+    notes += [f"Skipped, {p}." for p in summary.get("skipped_panels", [])]
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     if figures:
@@ -556,16 +581,19 @@ def _side_by_side_table(rows: list[dict[str, Any]], ref: str | None, bp: str | N
     reference and to the best passive case, per replicate."""
     if not rows or rows[0].get("relative_vs_reference") is None:
         return []
-    head = " | ".join(f"{m} vs `{ref}` | vs `{bp}`" for m in SIDE_BY_SIDE)
+    shown = [m for m in SIDE_BY_SIDE if m in rows[0]["relative_vs_reference"]]
+    if not shown:
+        return []
+    head = " | ".join(f"{m} vs `{ref}` | vs `{bp}`" for m in shown)
     lines = [
         "Side by side: case / passive per replicate, median [5 %, 95 %] (< 1: better).",
         "",
         f"| case | {head} |",
-        "|---|" + "---|---|" * len(SIDE_BY_SIDE),
+        "|---|" + "---|---|" * len(shown),
     ]
     for c in rows:
         rr, rb = c.get("relative_vs_reference") or {}, c.get("relative_vs_best_passive") or {}
-        cells = " | ".join(f"{_band(rr.get(m))} | {_band(rb.get(m))}" for m in SIDE_BY_SIDE)
+        cells = " | ".join(f"{_band(rr.get(m))} | {_band(rb.get(m))}" for m in shown)
         lines.append(f"| `{c['name']}` | {cells} |")
     return [*lines, ""]
 
@@ -827,15 +855,21 @@ def _side_by_side(summary: dict[str, Any], out: Path) -> dict[str, list[str]]:
         ]
         if not rows:
             continue
+        # The panels of the metrics the run wrote (metrics.columns).
+        shown = [m for m in SIDE_BY_SIDE if m in rows[0]["relative_vs_reference"]]
+        if not shown:
+            continue
         fig, axes = plt.subplots(
             1,
-            len(SIDE_BY_SIDE),
-            figsize=(3 * len(SIDE_BY_SIDE) + 2, 0.35 * len(rows) + 1.6),
+            len(shown),
+            figsize=(3 * len(shown) + 2, 0.35 * len(rows) + 1.6),
             sharey=True,
             constrained_layout=True,
+            squeeze=False,
         )
+        axes = axes[0]
         y = np.arange(len(rows))
-        for ax, m in zip(axes, SIDE_BY_SIDE):
+        for ax, m in zip(axes, shown):
             q = [c["relative_vs_reference"][m] for c in rows]
             med = np.array([v["median"] for v in q])
             lo, hi = np.array([v["p05"] for v in q]), np.array([v["p95"] for v in q])
@@ -1103,7 +1137,7 @@ def _machine_force_rows(
             & (df["point_id"] == c["reported_point"])
             & (df["status"] == "ok")
         ]
-        med = {m: float(fr[m].median()) if len(fr) else math.nan for m in FORCE_METRICS}
+        med = {m: float(fr[m].median()) if len(fr) and m in fr else math.nan for m in FORCE_METRICS}
         rows.append(
             {
                 "name": c["name"],
@@ -1127,37 +1161,22 @@ def _machine_force(
         return {}
     plt = _plt()
     files: dict[str, list[str]] = {}
+    written = set(df.columns)
+    skipped: list[str] = summary.setdefault("skipped_panels", [])
     for g in dict.fromkeys(r["group"] for r in rows):
         rs = [r for r in rows if r["group"] == g]
         y = np.arange(len(rs))
         names = [r["name"] for r in rs]
-        # The force into the foundation.
-        fig, ax = plt.subplots(figsize=(8, 0.55 * len(rs) + 1.8), constrained_layout=True)
-        ax.barh(y - 0.2, [r["f1_rms"] for r in rs], 0.4, label="f1_rms", color="C0")
-        ax.barh(y + 0.2, [r["f1_peak"] for r in rs], 0.4, label="f1_peak", color="C1")
-        for i, r in enumerate(rs):
-            t = r["force_transmissibility"]
-            if math.isfinite(t):
-                ax.annotate(
-                    f"  T = {t:.3g} ({20 * math.log10(t):+.1f} dB)" if t > 0 else "  T = 0",
-                    (max(r["f1_rms"], r["f1_peak"]), i),
-                    va="center",
-                    fontsize=7,
-                )
-        ax.set_yticks(y, names, fontsize=8)
-        ax.invert_yaxis()
-        ax.set_xlabel("force into the foundation through element 1 (N); median over the replicates")
-        ax.set_title(
-            f"{g}: transmitted force (T: steady-state force transmissibility)", fontsize=10
-        )
-        ax.legend(fontsize=8, loc="lower right")
-        ax.grid(True, axis="x", alpha=0.3)
-        ax.margins(x=0.25)
-        name = f"force-{_slug(g)}.png"
-        fig.savefig(out / name, dpi=90)
-        plt.close(fig)
-        files.setdefault("Force into the foundation", []).append(name)
+        has = {m for m in FORCE_METRICS if m in written}
+        # The force into the foundation (skipped without f1 in metrics.columns).
+        if not {"f1_rms", "f1_peak"} <= has:
+            skipped.append(f"{g}: the transmitted-force panel (f1_rms, f1_peak not computed)")
+        else:
+            files.update(_force_panel(plt, g, rs, names, y, out, files))
         # The machine's ISO 10816 velocity against its zones.
+        if "v2_rms_iso10816" not in has:
+            skipped.append(f"{g}: the ISO 10816 zone panel (v2_rms_iso10816 not computed)")
+            continue
         fig, ax = plt.subplots(figsize=(8, 0.55 * len(rs) + 1.8), constrained_layout=True)
         v = [r["v2_rms_iso10816"] * 1e3 for r in rs]
         bounds = rs[0]["zone_bounds_mm_s"]
@@ -1182,6 +1201,42 @@ def _machine_force(
         fig.savefig(out / name, dpi=90)
         plt.close(fig)
         files.setdefault("ISO 10816 zone of the machine", []).append(name)
+    return files
+
+
+def _force_panel(
+    plt: Any,
+    g: str,
+    rs: list[dict[str, Any]],
+    names: list[str],
+    y: np.ndarray,
+    out: Path,
+    files: dict[str, list[str]],
+) -> dict[str, list[str]]:
+    """The force into the foundation, one bar pair per case of group ``g``."""
+    fig, ax = plt.subplots(figsize=(8, 0.55 * len(rs) + 1.8), constrained_layout=True)
+    ax.barh(y - 0.2, [r["f1_rms"] for r in rs], 0.4, label="f1_rms", color="C0")
+    ax.barh(y + 0.2, [r["f1_peak"] for r in rs], 0.4, label="f1_peak", color="C1")
+    for i, r in enumerate(rs):
+        t = r["force_transmissibility"]
+        if math.isfinite(t):
+            ax.annotate(
+                f"  T = {t:.3g} ({20 * math.log10(t):+.1f} dB)" if t > 0 else "  T = 0",
+                (max(r["f1_rms"], r["f1_peak"]), i),
+                va="center",
+                fontsize=7,
+            )
+    ax.set_yticks(y, names, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("force into the foundation through element 1 (N); median over the replicates")
+    ax.set_title(f"{g}: transmitted force (T: steady-state force transmissibility)", fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.margins(x=0.25)
+    name = f"force-{_slug(g)}.png"
+    fig.savefig(out / name, dpi=90)
+    plt.close(fig)
+    files.setdefault("Force into the foundation", []).append(name)
     return files
 
 
@@ -1214,7 +1269,7 @@ def _machine_force_table(rows: list[dict[str, Any]]) -> list[str]:
 def make_report(
     run_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str] | None = None,
-    objective: str = OBJECTIVE,
+    objective: str | None = None,
     figures: bool = True,
     frf: bool = True,
     frf_points: int = FRF_POINTS,
@@ -1229,7 +1284,7 @@ def make_report(
     with "partial: N of M scenarios"."""
     from mrsweep import _core
 
-    if objective not in _core.METRIC_NAMES:
+    if objective is not None and objective not in _core.METRIC_NAMES:
         raise ConfigError(
             "--objective", f"must be one of {', '.join(_core.METRIC_NAMES)}, got {objective!r}"
         )
@@ -1239,6 +1294,9 @@ def make_report(
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
     check_dir_target(out, "-o")
     manifest, cfg, df = _load(run_dir, allow_partial)
+    # The objective must be a column the run wrote (metrics.columns); by
+    # default z2_abs_integral, or the run's first metric without it.
+    objective = pick_objective(objective, [m for m in _core.METRIC_NAMES if m in df])
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(cfg, df, objective, precision)
     summary["machine_force"] = _machine_force_rows(cfg, df, summary)
@@ -1296,7 +1354,7 @@ def main(args: Any) -> int:
     out = make_report(
         args.dir,
         getattr(args, "output", None),
-        objective=getattr(args, "objective", None) or OBJECTIVE,
+        objective=getattr(args, "objective", None),
         frf=not getattr(args, "no_frf", False),
         precision=getattr(args, "precision", PRECISION),
         allow_partial=getattr(args, "allow_partial", False),
