@@ -3,6 +3,7 @@
 
     python benches/ab.py --baseline-python /path/to/baseline/venv/bin/python
                          [--rounds R] [--steps S] [--paper-rounds P] [--paper-only]
+                         [--columns-only]
 
 Each round runs, one after the other in fresh processes:
   kernel-new / kernel-base   _core.run_batch on the bench case (benches/bench.toml,
@@ -10,6 +11,10 @@ Each round runs, one after the other in fresh processes:
   kernel-new-avx2            the same with MRSWEEP_ISA=avx2 (8-lane AVX2 variant)
   kernel-new[-avx2]-std-off  both with metrics.standards = "off" (no ISO 2631-1 /
                              ISO 10816 filters: nearer the C reference's work)
+  kernel-new[-avx2]-ref3     both with metrics.columns = z2_peak, z2_rms,
+                             z2_abs_integral: exactly the C reference's work
+  kernel-new-base14          metrics.columns = the baseline's 14 metrics (04a7ed2's
+                             METRIC_NAMES), standards off: the baseline's work
   c-ref-1t                   the C reference, one thread (MRSWEEP_PERF_REFERENCE)
   sweep-j1                   mrsweep.sweep(bench case, jobs=1) end to end (new only)
 and, for --paper-rounds of the rounds, `mrsweep run examples/paper.toml -j 2`
@@ -47,6 +52,8 @@ import peers
 top = peers.bench_toml({steps})
 if {standards!r} is not None:
     top.setdefault("metrics", {{}})["standards"] = {standards!r}
+if {columns!r} is not None:
+    top.setdefault("metrics", {{}})["columns"] = {columns!r}
 cfg, bc = peers.load_bench({steps}, top)
 run = peers.kernel_runner(cfg, cfg.n_scenarios)
 run()
@@ -136,6 +143,26 @@ def c_sps(exe: Path, n: int, steps: int) -> tuple[float, float]:
     return float(fields["steps_per_s"]), n * C_REF_STEPS / cpu
 
 
+#: The C reference's metrics (limit.c): its work exactly.
+REFERENCE_COLUMNS = ["z2_peak", "z2_rms", "z2_abs_integral"]
+#: The baseline's metric columns (commit 04a7ed2's METRIC_NAMES): its work.
+BASELINE_COLUMNS = [
+    "z2_peak",
+    "z2_rms",
+    "z2_abs_integral",
+    "v2_rms",
+    "a2_rms",
+    "a2_peak",
+    "stroke2_peak",
+    "z0_rms",
+    "transmissibility",
+    "f2_peak",
+    "energy_dissipated",
+    "cmd_mean",
+    "saturation_fraction",
+    "contact_loss_fraction",
+]
+
 #: RK4 steps per scenario of the C reference (limit.c).
 C_REF_STEPS = 50_000
 
@@ -177,16 +204,28 @@ def main() -> int:
         action="store_false",
         help="skip the rows with metrics.standards = off",
     )
+    ap.add_argument(
+        "--columns-only",
+        action="store_true",
+        help="only the like-for-like rows: the kernel with metrics.columns = the C "
+        "reference's 3 (default and AVX2) against it, and = the baseline's 14, standards "
+        "off, against the baseline (with the standards-off rows and both references)",
+    )
     a = ap.parse_args()
     if a.paper_only:
         a.rounds = a.paper_rounds
     new_py = sys.executable
     benches = str(HERE)
-    k = KERNEL.format(benches=benches, steps=a.steps, standards=None)
+    k = KERNEL.format(benches=benches, steps=a.steps, standards=None, columns=None)
     # The same kernel without the standards' filtered metrics (ISO 2631-1,
     # ISO 10816): nearer the C reference's work (z2 peak/RMS/integral only),
     # though still every other metric of the README's table.
-    k_off = KERNEL.format(benches=benches, steps=a.steps, standards="off")
+    k_off = KERNEL.format(benches=benches, steps=a.steps, standards="off", columns=None)
+    # metrics.columns: exactly the C reference's work, and the baseline's.
+    k_ref3 = KERNEL.format(
+        benches=benches, steps=a.steps, standards=None, columns=REFERENCE_COLUMNS
+    )
+    k_b14 = KERNEL.format(benches=benches, steps=a.steps, standards="off", columns=BASELINE_COLUMNS)
     sw = SWEEP.format(benches=benches, steps=a.steps)
     exe, msg = (None, "") if a.paper_only else c_reference(a.steps)
     if exe is None and msg:
@@ -209,16 +248,27 @@ def main() -> int:
                 add(f"paper-j2-{name}-cpu-s", cpu)
             print(f"round {r + 1}: " + ", ".join(f"{n} {v[-1]:.4g}" for n, v in rows.items()))
             continue
-        add_kernel("kernel-new", py_json(new_py, k))
+        if not a.columns_only:
+            add_kernel("kernel-new", py_json(new_py, k))
         add_kernel("kernel-base", py_json(a.baseline_python, k))
-        add_kernel("kernel-new-avx2", py_json(new_py, k, {"MRSWEEP_ISA": "avx2"}))
+        if not a.columns_only:
+            add_kernel("kernel-new-avx2", py_json(new_py, k, {"MRSWEEP_ISA": "avx2"}))
         if a.standards_off_rows:
             add_kernel("kernel-new-std-off", py_json(new_py, k_off))
             add_kernel("kernel-new-avx2-std-off", py_json(new_py, k_off, {"MRSWEEP_ISA": "avx2"}))
+        add_kernel("kernel-new-ref3", py_json(new_py, k_ref3))
+        add_kernel("kernel-new-avx2-ref3", py_json(new_py, k_ref3, {"MRSWEEP_ISA": "avx2"}))
+        add_kernel("kernel-new-base14", py_json(new_py, k_b14))
         if exe is not None:
             wall, cpu = c_sps(exe, 2000, a.steps)
             add("c-ref-1t", wall)
             add("c-ref-1t-cpu", cpu)
+        if a.columns_only:
+            print(
+                f"round {r + 1}: " + ", ".join(f"{n} {v[-1]:.4g}" for n, v in rows.items()),
+                flush=True,
+            )
+            continue
         s = py_json(new_py, sw)
         add("sweep-j1", s["sps"])
         add("sweep-j1-kernel", s["kernel_sps"])
@@ -275,6 +325,22 @@ def main() -> int:
         print(
             f"| kernel, standards off / before, {clock} "
             f"| {ratio('kernel-new-std-off' + sfx, 'kernel-base' + sfx)} |"
+        )
+        print(
+            f"| kernel, columns = the C reference's 3 / C reference 1 thread, {clock} "
+            f"| {ratio('kernel-new-ref3' + sfx, 'c-ref-1t' + sfx)} |"
+        )
+        print(
+            f"| AVX2-forced kernel, columns = the C reference's 3 / C reference 1 thread, {clock} "
+            f"| {ratio('kernel-new-avx2-ref3' + sfx, 'c-ref-1t' + sfx)} |"
+        )
+        print(
+            f"| kernel, columns = the baseline's 14, standards off / before, {clock} "
+            f"| {ratio('kernel-new-base14' + sfx, 'kernel-base' + sfx)} |"
+        )
+        print(
+            f"| kernel, columns = the C reference's 3 / standards off (every other metric), "
+            f"{clock} | {ratio('kernel-new-ref3' + sfx, 'kernel-new-std-off' + sfx)} |"
         )
         print(
             f"| sweep(jobs=1) / its kernel (≥ 0.95), {clock} "

@@ -51,6 +51,8 @@ def rule_text(k: Key) -> str:
         if spec.random_ok:
             text += ', or "random"'
         return text
+    if k.type == "names":
+        return "list of metric names, each once (the metric table's columns)"
     if k.type in ("integer", "integers"):
         text = "integer" if k.type == "integer" else "list of integers"
         return text if k.rule_text == "finite" else f"{text} {k.rule_text}"
