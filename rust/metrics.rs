@@ -855,3 +855,114 @@ impl Metrics {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(names: &[&str], standards: bool) -> MetricSettings {
+        MetricSettings {
+            zones: [1.0, 2.0, 3.0],
+            demod_from: 0.0,
+            demod_to: 100.0,
+            mtvv_len: 10,
+            standards,
+            columns: columns_of(names),
+        }
+    }
+
+    fn feed(acc: &mut Accumulator<f64>) {
+        for k in 0..50 {
+            let x = 1e-3 * (k as f64 * 0.3).sin() + 2e-4;
+            acc.record(&Point {
+                z0: x,
+                z1: 0.5 * x,
+                z2: 2.0 * x,
+                v2: 3.0 * x,
+                a2: 4.0 * x,
+                f2: 5.0 * x,
+                damper_power: 6.0 * x,
+                cmd: 7.0 * x,
+                saturated: true,
+                lifted: true,
+            });
+            acc.record_standards(&StandardsPoint {
+                f1: 8.0 * x,
+                force: 9.0 * x,
+                force_q: x,
+                weighted: Weighted {
+                    a_wk: 10.0 * x,
+                    a_wd: 11.0 * x,
+                    v_band: 12.0 * x,
+                },
+                step: k as f64,
+            });
+        }
+    }
+
+    #[test]
+    fn unselected_groups_are_not_summed() {
+        // The C reference's work: the z2 group only; every other sum stays
+        // at zero (not computed), and the ring of the MTVV is not allocated.
+        let mut acc =
+            Accumulator::<f64>::new(|_| settings(&["z2_peak", "z2_rms", "z2_abs_integral"], true));
+        feed(&mut acc);
+        let s = acc.sums;
+        assert!(s.z2_sq > 0.0 && s.z2_peak > 0.0 && s.z2_abs > 0.0);
+        for v in [
+            s.v2_sq,
+            s.a2_sq,
+            s.stroke_peak,
+            s.z0_sq,
+            s.f2_peak,
+            s.energy,
+            s.cmd_sum,
+        ] {
+            assert_eq!(v, 0.0);
+        }
+        assert_eq!((s.saturated, s.lifted), (0.0, 0.0));
+        let st = &acc.std;
+        for v in [
+            st.f1_sq,
+            st.dem_f,
+            st.dem_p,
+            st.v_band_sq,
+            st.wd_sq,
+            st.wk_sq,
+            st.wk_4,
+        ] {
+            assert_eq!(v, 0.0);
+        }
+        assert_eq!(st.ring.len(), 1);
+        // A derived metric's inputs are summed: transmissibility = z2_rms / z0_rms.
+        let mut acc = Accumulator::<f64>::new(|_| settings(&["transmissibility"], true));
+        feed(&mut acc);
+        assert!(acc.sums.z2_sq > 0.0 && acc.sums.z0_sq > 0.0 && acc.sums.v2_sq == 0.0);
+        let m = acc.lane(0).finish(1e-4);
+        let t = METRIC_NAMES.iter().position(|n| *n == "transmissibility");
+        for (i, v) in m.iter().enumerate() {
+            assert_eq!(v.is_finite(), Some(i) == t, "{}", METRIC_NAMES[i]);
+        }
+        // crest_factor needs the Wk sums, not the MTVV's ring.
+        let mut acc = Accumulator::<f64>::new(|_| settings(&["crest_factor"], true));
+        feed(&mut acc);
+        assert!(acc.std.wk_sq > 0.0 && acc.std.wk_peak > 0.0);
+        assert_eq!(
+            (acc.std.ring.len(), acc.std.wd_sq, acc.std.f1_sq),
+            (1, 0.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn every_group_and_every_column_alone_give_the_full_sums_bits() {
+        let mut full = Accumulator::<f64>::new(|_| settings(&METRIC_NAMES, true));
+        feed(&mut full);
+        let want = full.lane(0).finish(1e-4);
+        for (i, name) in METRIC_NAMES.iter().enumerate() {
+            let mut acc = Accumulator::<f64>::new(|_| settings(&[name], true));
+            feed(&mut acc);
+            let got = acc.lane(0).finish(1e-4);
+            assert_eq!(got[i].to_bits(), want[i].to_bits(), "{name}");
+        }
+    }
+}

@@ -453,6 +453,70 @@ mod tests {
     }
 
     #[test]
+    fn run_makes_only_the_wanted_outputs_with_the_bits_of_all() {
+        let dt = 1e-4;
+        let a2: Vec<f64> = (0..64).map(|k| (0.01 * k as f64).sin()).collect();
+        let v2: Vec<f64> = (0..64).map(|k| (0.02 * k as f64).cos()).collect();
+        let outputs = |want: FilterSet| {
+            let mut f = Filters::<f64>::new(dt, |_| 10.0);
+            let (mut wk, mut wd, mut vb) = (vec![-7.0; 64], vec![-7.0; 64], vec![-7.0; 64]);
+            // Two calls: the sections' states carry over.
+            f.run(
+                want,
+                &a2[..40],
+                &v2[..40],
+                &mut wk[..40],
+                &mut wd[..40],
+                &mut vb[..40],
+            );
+            f.run(
+                want,
+                &a2[40..],
+                &v2[40..],
+                &mut wk[40..],
+                &mut wd[40..],
+                &mut vb[40..],
+            );
+            (wk, wd, vb)
+        };
+        let all = outputs(FilterSet::ALL);
+        let none = FilterSet {
+            wk: false,
+            wd: false,
+            v_band: false,
+        };
+        for (want, wk, wd, vb) in [
+            (FilterSet { wk: true, ..none }, true, false, false),
+            (FilterSet { wd: true, ..none }, false, true, false),
+            (
+                FilterSet {
+                    v_band: true,
+                    ..none
+                },
+                false,
+                false,
+                true,
+            ),
+        ] {
+            let got = outputs(want);
+            // A wanted output has the bits of all; an unwanted one is untouched.
+            assert_eq!(got.1 == all.1, wd);
+            assert_eq!(got.2 == all.2, vb);
+            if wk {
+                assert_eq!(got.0, all.0);
+            }
+            if !wd {
+                assert!(got.1.iter().all(|x| *x == -7.0));
+            }
+            if !vb {
+                assert!(got.2.iter().all(|x| *x == -7.0));
+            }
+        }
+        let got = outputs(none);
+        assert!(got.0.iter().chain(&got.1).chain(&got.2).all(|x| *x == -7.0));
+    }
+
+    #[test]
     fn zones_follow_the_boundaries() {
         let b = &ISO10816_ZONES[1][1];
         assert_eq!(iso10816_zone(2.2e-3, b), 1.0);

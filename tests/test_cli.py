@@ -356,7 +356,9 @@ def test_simulate_prints_metrics_and_writes_traces(tmp_path, capsys):
     [
         (
             ["report", "DIR", "-o", "rep"],
-            {"dir": "DIR", "output": "rep", "objective": "z2_abs_integral"},
+            # No --objective: the report picks z2_abs_integral, or the run's
+            # first metric column when metrics.columns left it out.
+            {"dir": "DIR", "output": "rep", "objective": None},
         ),
         (
             ["tune", "c.toml", "--objective", "z2_rms", "--budget", "40"],
