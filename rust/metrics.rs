@@ -347,18 +347,39 @@ pub struct Accumulator<R: Real> {
     needs: Needs,
 }
 
-/// The running sums of the step loop's metrics (Copy: a block's pass keeps
-/// them in registers).
+/// The running sums of the step loop's metrics, one Copy struct per group
+/// of [`Needs`]: a block's pass copies only its groups' sums into registers
+/// (a pass over one group does not load and store the others').
 #[derive(Debug, Clone, Copy, Default)]
 struct Sums<R: Real> {
-    z2_peak: R,
-    z2_sq: R,
-    z2_abs: R,
+    z2: Z2Sums<R>,
+    motion: MotionSums<R>,
+    stroke: StrokeSums<R>,
+    power: PowerSums<R>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Z2Sums<R: Real> {
+    peak: R,
+    sq: R,
+    abs: R,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct MotionSums<R: Real> {
     v2_sq: R,
     a2_sq: R,
     a2_peak: R,
-    stroke_peak: R,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct StrokeSums<R: Real> {
+    peak: R,
     z0_sq: R,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct PowerSums<R: Real> {
     f2_peak: R,
     energy: R,
     cmd_sum: R,
@@ -475,38 +496,46 @@ impl<R: Real> Accumulator<R> {
             saturated: &b.saturated[..n],
             lifted: &b.lifted[..n],
         };
-        let mut a = self.sums;
         let needs = self.needs;
         if needs.all_sums() {
+            let mut a = self.sums;
             for i in 0..n {
-                a.z2_at(b, i);
-                a.motion_at(b, i);
-                a.stroke_at(b, i);
-                a.power_at(b, i);
+                a.z2.at(b, i);
+                a.motion.at(b, i);
+                a.stroke.at(b, i);
+                a.power.at(b, i);
             }
-        } else {
-            if needs.z2 {
-                for i in 0..n {
-                    a.z2_at(b, i);
-                }
-            }
-            if needs.motion {
-                for i in 0..n {
-                    a.motion_at(b, i);
-                }
-            }
-            if needs.stroke {
-                for i in 0..n {
-                    a.stroke_at(b, i);
-                }
-            }
-            if needs.power {
-                for i in 0..n {
-                    a.power_at(b, i);
-                }
-            }
+            self.sums = a;
+            return;
         }
-        self.sums = a;
+        if needs.z2 {
+            let mut g = self.sums.z2;
+            for i in 0..n {
+                g.at(b, i);
+            }
+            self.sums.z2 = g;
+        }
+        if needs.motion {
+            let mut g = self.sums.motion;
+            for i in 0..n {
+                g.at(b, i);
+            }
+            self.sums.motion = g;
+        }
+        if needs.stroke {
+            let mut g = self.sums.stroke;
+            for i in 0..n {
+                g.at(b, i);
+            }
+            self.sums.stroke = g;
+        }
+        if needs.power {
+            let mut g = self.sums.power;
+            for i in 0..n {
+                g.at(b, i);
+            }
+            self.sums.power = g;
+        }
     }
 
     /// One point of the force and standards' metrics.
@@ -532,7 +561,7 @@ impl<R: Real> Accumulator<R> {
 
     /// Lane l's sums.
     pub fn lane(&self, l: usize) -> Metrics {
-        let st = &self.std;
+        let (st, s) = (&self.std, &self.sums);
         let set = st.settings[l];
         Metrics {
             std: LaneStandards {
@@ -554,54 +583,60 @@ impl<R: Real> Accumulator<R> {
                 settings: Some(set),
             },
             count: self.count,
-            z2_peak: self.sums.z2_peak.lane(l),
-            z2_sq: self.sums.z2_sq.lane(l),
-            z2_abs: self.sums.z2_abs.lane(l),
-            v2_sq: self.sums.v2_sq.lane(l),
-            a2_sq: self.sums.a2_sq.lane(l),
-            a2_peak: self.sums.a2_peak.lane(l),
-            stroke_peak: self.sums.stroke_peak.lane(l),
-            z0_sq: self.sums.z0_sq.lane(l),
-            f2_peak: self.sums.f2_peak.lane(l),
-            energy: self.sums.energy.lane(l),
-            cmd_sum: self.sums.cmd_sum.lane(l),
-            saturated: self.sums.saturated.lane(l) as u64,
-            lifted: self.sums.lifted.lane(l) as u64,
+            z2_peak: s.z2.peak.lane(l),
+            z2_sq: s.z2.sq.lane(l),
+            z2_abs: s.z2.abs.lane(l),
+            v2_sq: s.motion.v2_sq.lane(l),
+            a2_sq: s.motion.a2_sq.lane(l),
+            a2_peak: s.motion.a2_peak.lane(l),
+            stroke_peak: s.stroke.peak.lane(l),
+            z0_sq: s.stroke.z0_sq.lane(l),
+            f2_peak: s.power.f2_peak.lane(l),
+            energy: s.power.energy.lane(l),
+            cmd_sum: s.power.cmd_sum.lane(l),
+            saturated: s.power.saturated.lane(l) as u64,
+            lifted: s.power.lifted.lane(l) as u64,
         }
     }
 }
 
-impl<R: Real> Sums<R> {
-    /// Point i of the z2 group.
+impl<R: Real> Z2Sums<R> {
+    /// Point i of z2.
     #[inline(always)]
-    fn z2_at(&mut self, b: &Block<R>, i: usize) {
+    fn at(&mut self, b: &Block<R>, i: usize) {
         let z2 = b.z2[i];
         let z2a = z2.abs();
-        self.z2_peak = peak(self.z2_peak, z2a);
-        self.z2_sq = z2.mul_add(z2, self.z2_sq);
-        self.z2_abs = self.z2_abs + z2a;
+        self.peak = peak(self.peak, z2a);
+        self.sq = z2.mul_add(z2, self.sq);
+        self.abs = self.abs + z2a;
     }
+}
 
+impl<R: Real> MotionSums<R> {
     /// Point i of m2's velocity and acceleration.
     #[inline(always)]
-    fn motion_at(&mut self, b: &Block<R>, i: usize) {
+    fn at(&mut self, b: &Block<R>, i: usize) {
         let (v2, a2) = (b.v2[i], b.a2[i]);
         self.v2_sq = v2.mul_add(v2, self.v2_sq);
         self.a2_sq = a2.mul_add(a2, self.a2_sq);
         self.a2_peak = peak(self.a2_peak, a2.abs());
     }
+}
 
+impl<R: Real> StrokeSums<R> {
     /// Point i of the stroke and the base motion.
     #[inline(always)]
-    fn stroke_at(&mut self, b: &Block<R>, i: usize) {
+    fn at(&mut self, b: &Block<R>, i: usize) {
         let z0 = b.z0[i];
-        self.stroke_peak = peak(self.stroke_peak, (b.z2[i] - b.z1[i]).abs());
+        self.peak = peak(self.peak, (b.z2[i] - b.z1[i]).abs());
         self.z0_sq = z0.mul_add(z0, self.z0_sq);
     }
+}
 
+impl<R: Real> PowerSums<R> {
     /// Point i of the forces, the command and the contact.
     #[inline(always)]
-    fn power_at(&mut self, b: &Block<R>, i: usize) {
+    fn at(&mut self, b: &Block<R>, i: usize) {
         let (one, zero) = (R::splat(1.0), R::splat(0.0));
         self.f2_peak = peak(self.f2_peak, b.f2[i].abs());
         self.energy = self.energy + b.damper_power[i];
@@ -908,19 +943,14 @@ mod tests {
             Accumulator::<f64>::new(|_| settings(&["z2_peak", "z2_rms", "z2_abs_integral"], true));
         feed(&mut acc);
         let s = acc.sums;
-        assert!(s.z2_sq > 0.0 && s.z2_peak > 0.0 && s.z2_abs > 0.0);
+        assert!(s.z2.sq > 0.0 && s.z2.peak > 0.0 && s.z2.abs > 0.0);
+        let (m, k, p) = (s.motion, s.stroke, s.power);
         for v in [
-            s.v2_sq,
-            s.a2_sq,
-            s.stroke_peak,
-            s.z0_sq,
-            s.f2_peak,
-            s.energy,
-            s.cmd_sum,
+            m.v2_sq, m.a2_sq, m.a2_peak, k.peak, k.z0_sq, p.f2_peak, p.energy, p.cmd_sum,
         ] {
             assert_eq!(v, 0.0);
         }
-        assert_eq!((s.saturated, s.lifted), (0.0, 0.0));
+        assert_eq!((p.saturated, p.lifted), (0.0, 0.0));
         let st = &acc.std;
         for v in [
             st.f1_sq,
@@ -937,7 +967,8 @@ mod tests {
         // A derived metric's inputs are summed: transmissibility = z2_rms / z0_rms.
         let mut acc = Accumulator::<f64>::new(|_| settings(&["transmissibility"], true));
         feed(&mut acc);
-        assert!(acc.sums.z2_sq > 0.0 && acc.sums.z0_sq > 0.0 && acc.sums.v2_sq == 0.0);
+        let s = acc.sums;
+        assert!(s.z2.sq > 0.0 && s.stroke.z0_sq > 0.0 && s.motion.v2_sq == 0.0);
         let m = acc.lane(0).finish(1e-4);
         let t = METRIC_NAMES.iter().position(|n| *n == "transmissibility");
         for (i, v) in m.iter().enumerate() {
