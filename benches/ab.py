@@ -343,6 +343,10 @@ def main() -> int:
             f"{clock} | {ratio('kernel-new-ref3' + sfx, 'kernel-new-std-off' + sfx)} |"
         )
         print(
+            f"| AVX2-forced kernel, columns = the C reference's 3 / standards off, {clock} "
+            f"| {ratio('kernel-new-avx2-ref3' + sfx, 'kernel-new-avx2-std-off' + sfx)} |"
+        )
+        print(
             f"| sweep(jobs=1) / its kernel (≥ 0.95), {clock} "
             f"| {ratio('sweep-j1' + sfx, 'sweep-j1-kernel' + sfx)} |"
         )

@@ -137,29 +137,27 @@ def test_cases_must_agree_on_the_columns():
 def test_cli_config_error_exit_2_no_traceback_nothing_written(tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text(
-        "\n".join(
-            [
-                "[run]",
-                "t_end = 0.1",
-                "dt = 1e-4",
-                "[plant]",
-                "m1 = 50.0",
-                "m2 = 500.0",
-                "c1 = 2e6",
-                "c2 = 2e5",
-                "[damper]",
-                'model = "viscous"',
-                "[controller]",
-                'law = "passive"',
-                "command = 2000.0",
-                "[disturbance]",
-                'kind = "harmonic"',
-                "amplitude = 1e-3",
-                "freq_hz = 15.0",
-                "[metrics]",
-                'columns = ["z2_rms", "z2_rms"]',
-            ]
-        )
+        """
+[run]
+t_end = 0.1
+dt = 1e-4
+[plant]
+m1 = 50.0
+m2 = 500.0
+c1 = 2e6
+c2 = 2e5
+[damper]
+model = "viscous"
+[controller]
+law = "passive"
+command = 2000.0
+[disturbance]
+kind = "harmonic"
+amplitude = 1e-3
+freq_hz = 15.0
+[metrics]
+columns = ["z2_rms", "z2_rms"]
+"""
     )
     out = tmp_path / "out"
     assert cli_main(["run", str(path), "-o", str(out), "--no-progress"]) == 2
