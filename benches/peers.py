@@ -634,7 +634,8 @@ def kernel_runner(cfg, n: int, threads: int = 1) -> Callable[[], dict[str, np.nd
         outs = list(
             pool.map(lambda p: _core.run_batch(case.options, case.params, p[0], p[1]), parts)
         )
-        return {k: np.concatenate([o[k] for o in outs]) for k in METRICS}
+        # The metric columns the config computes (metrics.columns may pick some).
+        return {k: np.concatenate([o[k] for o in outs]) for k in METRICS if k in outs[0]}
 
     run.pool = pool  # type: ignore[attr-defined]
     return run
