@@ -246,3 +246,12 @@ def test_tune_needs_its_objective_among_the_columns():
         f = tune(full, objective="z2_rms", budget=8, progress=False, jobs=1)
     # The same search: the subset's objective is the full run's, bit for bit.
     assert r.gains == f.gains and r.objective == f.objective
+
+
+def test_validate_and_the_size_estimate_count_the_selected_columns():
+    from mrsweep.capacity import row_bytes
+
+    sub, full = mrsweep.load_config(with_columns(PICKED)), mrsweep.load_config(BASE)
+    assert "metrics.columns: z2_peak, z2_rms, transmissibility, mtvv (4 of 25" in sub.describe()
+    assert "metrics.columns" not in full.describe()
+    assert row_bytes(full) - row_bytes(sub) == 8 * (len(METRIC_NAMES) - len(PICKED))

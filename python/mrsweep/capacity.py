@@ -97,17 +97,18 @@ def _steps(case: Any) -> float:
     return max(1.0, t_end / dt)
 
 
-def n_metrics() -> int:
+def n_metrics(cfg: Any = None) -> int:
+    """Metric columns of a row: ``cfg``'s (``metrics.columns``), else every metric."""
     from mrsweep.output import METRIC_NAMES
 
-    return len(METRIC_NAMES)
+    return len(getattr(cfg, "metric_columns", METRIC_NAMES))
 
 
 def row_bytes(cfg: Any) -> int:
     """Bytes of one row of the scenario table, uncompressed: five ids, the
     swept keys, the metrics and diverged_at as 8 bytes, case and status as 4
     (a 1,200-row part measures 125 bytes a row, this says 184)."""
-    return 8 * (4 + len(cfg.swept_keys) + n_metrics() + 1) + 2 * 4
+    return 8 * (4 + len(cfg.swept_keys) + n_metrics(cfg) + 1) + 2 * 4
 
 
 def case_rate(case: Any, cfg: Any) -> float:
@@ -143,7 +144,7 @@ def estimate(
     size = chunk_size or cfg.chunk_size or default_chunk_size(cfg, jobs)
     parts = sum(-(-c.n_scenarios // size) for c in cfg.cases)
     steps = sum(c.n_scenarios * _steps(c) for c in cfg.cases)
-    columns = 5 + len(cfg.swept_keys) + n_metrics() + 2
+    columns = 5 + len(cfg.swept_keys) + n_metrics(cfg) + 2
     table = cfg.n_scenarios * row_bytes(cfg) + parts * (1024 + PART_OVERHEAD_PER_COLUMN * columns)
     jobs = max(1, jobs)
     core_seconds = steps / NOMINAL_STEPS_PER_SECOND

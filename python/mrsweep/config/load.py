@@ -245,6 +245,11 @@ class Config:
                 lines.append(f"    {a.key:<{width}}  {a.describe()}")
             if not c.axes:
                 lines.append("    (no axes)")
+        if len(self.metric_columns) < len(_core.METRIC_NAMES):
+            lines.append(
+                f"metrics.columns: {', '.join(self.metric_columns)} "
+                f"({len(self.metric_columns)} of {len(_core.METRIC_NAMES)} metric columns)"
+            )
         if self.design is not None:
             lines.append(self.design.describe())
         lines.append(
