@@ -255,3 +255,34 @@ def test_validate_and_the_size_estimate_count_the_selected_columns():
     assert "metrics.columns: z2_peak, z2_rms, transmissibility, mtvv (4 of 25" in sub.describe()
     assert "metrics.columns" not in full.describe()
     assert row_bytes(full) - row_bytes(sub) == 8 * (len(METRIC_NAMES) - len(PICKED))
+
+
+def test_cli_simulate_prints_only_the_computed_columns(tmp_path, capsys):
+    cfg = tmp_path / "one.toml"
+    cfg.write_text(
+        """
+[run]
+t_end = 0.1
+dt = 1e-4
+[plant]
+m1 = 50.0
+m2 = 500.0
+c1 = 2e6
+c2 = 2e5
+[damper]
+model = "viscous"
+[controller]
+law = "passive"
+command = 2000.0
+[disturbance]
+kind = "harmonic"
+amplitude = 1e-3
+freq_hz = 15.0
+[metrics]
+columns = ["z2_rms", "iso10816_zone"]
+"""
+    )
+    assert cli_main(["simulate", str(cfg)]) == 0
+    out = capsys.readouterr().out
+    assert "z2_rms" in out and "iso10816_zone" in out
+    assert "z2_peak" not in out and "a2_rms" not in out
