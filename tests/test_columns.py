@@ -286,3 +286,18 @@ columns = ["z2_rms", "iso10816_zone"]
     out = capsys.readouterr().out
     assert "z2_rms" in out and "iso10816_zone" in out
     assert "z2_peak" not in out and "a2_rms" not in out
+
+
+def test_report_of_a_force_case_skips_the_force_panel_without_f1(tmp_path):
+    cfg = copy.deepcopy(BASE)
+    cfg["force"] = {"kind": "harmonic", "amplitude": 500.0, "freq_hz": 20.0}
+    cfg["metrics"] = {"columns": ["z2_rms", "v2_rms_iso10816", "iso10816_zone"]}
+    out = sweep(cfg, output=tmp_path / "run", jobs=1, progress=False)
+    rep = make_report(out, tmp_path / "rep", frf=False)
+    summary = json.loads((rep / "summary.json").read_text())
+    assert summary["objective"] == "z2_rms"
+    assert {"f1_rms", "f1_peak", "force_transmissibility"} <= set(summary["missing_metrics"])
+    assert any("transmitted-force panel" in p for p in summary["skipped_panels"])
+    assert not any(f.startswith("force-") for f in summary["figures"])
+    assert any(f.startswith("zone-") for f in summary["figures"])
+    assert "Skipped, " in (rep / "summary.md").read_text()

@@ -352,9 +352,11 @@ def _shown(frame: pd.DataFrame, objective: str) -> list[str]:
     return [m for m in dict.fromkeys([OBJECTIVE, "z2_peak", objective]) if m in frame]
 
 
-def _missing(df: pd.DataFrame) -> list[str]:
-    """The report's metrics the run did not write (not in its metrics.columns)."""
-    wanted = dict.fromkeys([OBJECTIVE, "z2_peak", *SIDE_BY_SIDE, *FORCE_METRICS])
+def _missing(df: pd.DataFrame, cfg: Any) -> list[str]:
+    """The report's metrics the run did not write (not in its metrics.columns);
+    the force table's only when some case has a [force]."""
+    force = FORCE_METRICS if any(_has_force(c.options) for c in cfg.cases) else ()
+    wanted = dict.fromkeys([OBJECTIVE, "z2_peak", *SIDE_BY_SIDE, *force])
     return [m for m in wanted if m not in df]
 
 
@@ -436,7 +438,7 @@ def summarise(
             if len(points) > 1:
                 entry["grid"] = points
             cases.append(entry)
-    missing = _missing(df)
+    missing = _missing(df, cfg)
     return {
         "name": cfg.name,
         "config_hash": cfg.hash,
