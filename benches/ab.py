@@ -145,24 +145,6 @@ def c_sps(exe: Path, n: int, steps: int) -> tuple[float, float]:
 
 #: The C reference's metrics (limit.c): its work exactly.
 REFERENCE_COLUMNS = ["z2_peak", "z2_rms", "z2_abs_integral"]
-#: The baseline's metric columns (commit 04a7ed2's METRIC_NAMES): its work.
-BASELINE_COLUMNS = [
-    "z2_peak",
-    "z2_rms",
-    "z2_abs_integral",
-    "v2_rms",
-    "a2_rms",
-    "a2_peak",
-    "stroke2_peak",
-    "z0_rms",
-    "transmissibility",
-    "f2_peak",
-    "energy_dissipated",
-    "cmd_mean",
-    "saturation_fraction",
-    "contact_loss_fraction",
-]
-
 #: RK4 steps per scenario of the C reference (limit.c).
 C_REF_STEPS = 50_000
 
@@ -225,7 +207,11 @@ def main() -> int:
     k_ref3 = KERNEL.format(
         benches=benches, steps=a.steps, standards=None, columns=REFERENCE_COLUMNS
     )
-    k_b14 = KERNEL.format(benches=benches, steps=a.steps, standards="off", columns=BASELINE_COLUMNS)
+    # The baseline's metric columns (commit 04a7ed2's METRIC_NAMES): peers.METRICS.
+    sys.path.insert(0, benches)
+    import peers
+
+    k_b14 = KERNEL.format(benches=benches, steps=a.steps, standards="off", columns=peers.METRICS)
     sw = SWEEP.format(benches=benches, steps=a.steps)
     exe, msg = (None, "") if a.paper_only else c_reference(a.steps)
     if exe is None and msg:

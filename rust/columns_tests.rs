@@ -12,40 +12,30 @@ use crate::physics_tests::reference;
 /// The C reference's work (benches/README.md: the bench case).
 const REFERENCE_WORK: &[&str] = &["z2_peak", "z2_rms", "z2_abs_integral"];
 
+/// The baseline's metric columns: the first 14 (commit 04a7ed2's
+/// METRIC_NAMES; issue 12 appended the others).
+const BASELINE_COLUMNS: usize = 14;
+
 /// Column sets that split every group of sums, filters and derived metrics
 /// from the others.
-const SUBSETS: &[&[&str]] = &[
-    REFERENCE_WORK,
-    // The baseline's 14 (commit 04a7ed2's METRIC_NAMES).
-    &[
-        "z2_peak",
-        "z2_rms",
-        "z2_abs_integral",
-        "v2_rms",
-        "a2_rms",
-        "a2_peak",
-        "stroke2_peak",
-        "z0_rms",
-        "transmissibility",
-        "f2_peak",
-        "energy_dissipated",
-        "cmd_mean",
-        "saturation_fraction",
-        "contact_loss_fraction",
-    ],
-    &["transmissibility"],
-    &["stroke2_peak", "cmd_mean"],
-    &["a2_peak", "saturation_fraction", "contact_loss_fraction"],
-    &["energy_dissipated", "v2_rms"],
-    &["f1_peak", "force_transmissibility"],
-    &["transmissibility_db"],
-    &["mtvv"],
-    &["a2_wd_rms", "iso10816_zone"],
-    &["crest_factor", "vdv"],
-    &["v2_rms_iso10816", "f1_rms", "a2_wk_rms"],
-    // Out of table order: the output order is METRIC_NAMES' still.
-    &["mtvv", "z2_rms", "a2_wd_rms", "force_transmissibility"],
-];
+fn subsets() -> Vec<&'static [&'static str]> {
+    vec![
+        REFERENCE_WORK,
+        &METRIC_NAMES[..BASELINE_COLUMNS],
+        &["transmissibility"],
+        &["stroke2_peak", "cmd_mean"],
+        &["a2_peak", "saturation_fraction", "contact_loss_fraction"],
+        &["energy_dissipated", "v2_rms"],
+        &["f1_peak", "force_transmissibility"],
+        &["transmissibility_db"],
+        &["mtvv"],
+        &["a2_wd_rms", "iso10816_zone"],
+        &["crest_factor", "vdv"],
+        &["v2_rms_iso10816", "f1_rms", "a2_wk_rms"],
+        // Out of table order: the output order is METRIC_NAMES' still.
+        &["mtvv", "z2_rms", "a2_wd_rms", "force_transmissibility"],
+    ]
+}
 
 fn with_columns(p: &Params, names: &[&str]) -> Params {
     p.clone().with_opt("metrics.columns", &names.join(","))
@@ -107,14 +97,14 @@ fn selected_columns_equal_the_full_runs_bits_on_the_force_cases_and_every_isa() 
         .filter(|(n, _)| n.contains("/harmonic/") || n.contains("/bilateral/"))
         .collect();
     assert!(cases.len() >= 48, "{}", cases.len());
-    check_cases(&cases, SUBSETS);
+    check_cases(&cases, &subsets());
 }
 
 #[test]
 fn selected_columns_equal_the_full_runs_bits_on_the_law_matrix() {
     // Every law, damper and disturbance family, a sample of the matrix.
     let cases: Vec<_> = cases().into_iter().step_by(5).collect();
-    check_cases(&cases, &SUBSETS[..6]);
+    check_cases(&cases, &subsets()[..6]);
 }
 
 #[test]
@@ -134,7 +124,7 @@ fn every_single_column_equals_the_full_runs_bits_over_a_long_window() {
     for name in METRIC_NAMES {
         check_subset("long", &p, &full, &[name]);
     }
-    check_subset("long", &p, &full, SUBSETS[1]);
+    check_subset("long", &p, &full, subsets()[1]);
 }
 
 #[test]

@@ -508,33 +508,18 @@ impl<R: Real> Accumulator<R> {
             self.sums = a;
             return;
         }
+        let s = &mut self.sums;
         if needs.z2 {
-            let mut g = self.sums.z2;
-            for i in 0..n {
-                g.at(b, i);
-            }
-            self.sums.z2 = g;
+            pass(&mut s.z2, b);
         }
         if needs.motion {
-            let mut g = self.sums.motion;
-            for i in 0..n {
-                g.at(b, i);
-            }
-            self.sums.motion = g;
+            pass(&mut s.motion, b);
         }
         if needs.stroke {
-            let mut g = self.sums.stroke;
-            for i in 0..n {
-                g.at(b, i);
-            }
-            self.sums.stroke = g;
+            pass(&mut s.stroke, b);
         }
         if needs.power {
-            let mut g = self.sums.power;
-            for i in 0..n {
-                g.at(b, i);
-            }
-            self.sums.power = g;
+            pass(&mut s.power, b);
         }
     }
 
@@ -600,7 +585,22 @@ impl<R: Real> Accumulator<R> {
     }
 }
 
-impl<R: Real> Z2Sums<R> {
+/// One group of the step loop's sums: point i of a block into them.
+trait Group<R: Real>: Copy {
+    fn at(&mut self, b: &Block<R>, i: usize);
+}
+
+/// A pass of one group over a block, its sums copied into registers.
+#[inline(always)]
+fn pass<R: Real, G: Group<R>>(sums: &mut G, b: &Block<R>) {
+    let mut g = *sums;
+    for i in 0..b.z2.len() {
+        g.at(b, i);
+    }
+    *sums = g;
+}
+
+impl<R: Real> Group<R> for Z2Sums<R> {
     /// Point i of z2.
     #[inline(always)]
     fn at(&mut self, b: &Block<R>, i: usize) {
@@ -612,7 +612,7 @@ impl<R: Real> Z2Sums<R> {
     }
 }
 
-impl<R: Real> MotionSums<R> {
+impl<R: Real> Group<R> for MotionSums<R> {
     /// Point i of m2's velocity and acceleration.
     #[inline(always)]
     fn at(&mut self, b: &Block<R>, i: usize) {
@@ -623,7 +623,7 @@ impl<R: Real> MotionSums<R> {
     }
 }
 
-impl<R: Real> StrokeSums<R> {
+impl<R: Real> Group<R> for StrokeSums<R> {
     /// Point i of the stroke and the base motion.
     #[inline(always)]
     fn at(&mut self, b: &Block<R>, i: usize) {
@@ -633,7 +633,7 @@ impl<R: Real> StrokeSums<R> {
     }
 }
 
-impl<R: Real> PowerSums<R> {
+impl<R: Real> Group<R> for PowerSums<R> {
     /// Point i of the forces, the command and the contact.
     #[inline(always)]
     fn at(&mut self, b: &Block<R>, i: usize) {

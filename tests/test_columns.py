@@ -37,6 +37,32 @@ PICKED = ["mtvv", "z2_rms", "transmissibility", "z2_peak"]
 IN_ORDER = [m for m in METRIC_NAMES if m in PICKED]
 
 
+def one_scenario_toml(columns: str) -> str:
+    """A one-scenario config file with ``[metrics] columns = <columns>``."""
+    return f"{TOML_HEAD}columns = {columns}\n"
+
+
+TOML_HEAD = """[run]
+t_end = 0.1
+dt = 1e-4
+[plant]
+m1 = 50.0
+m2 = 500.0
+c1 = 2e6
+c2 = 2e5
+[damper]
+model = "viscous"
+[controller]
+law = "passive"
+command = 2000.0
+[disturbance]
+kind = "harmonic"
+amplitude = 1e-3
+freq_hz = 15.0
+[metrics]
+"""
+
+
 def with_columns(cols, **metrics):
     cfg = copy.deepcopy(BASE)
     cfg["metrics"] = {"columns": list(cols), **metrics}
@@ -136,29 +162,7 @@ def test_cases_must_agree_on_the_columns():
 
 def test_cli_config_error_exit_2_no_traceback_nothing_written(tmp_path, capsys):
     path = tmp_path / "bad.toml"
-    path.write_text(
-        """
-[run]
-t_end = 0.1
-dt = 1e-4
-[plant]
-m1 = 50.0
-m2 = 500.0
-c1 = 2e6
-c2 = 2e5
-[damper]
-model = "viscous"
-[controller]
-law = "passive"
-command = 2000.0
-[disturbance]
-kind = "harmonic"
-amplitude = 1e-3
-freq_hz = 15.0
-[metrics]
-columns = ["z2_rms", "z2_rms"]
-"""
-    )
+    path.write_text(one_scenario_toml('["z2_rms", "z2_rms"]'))
     out = tmp_path / "out"
     assert cli_main(["run", str(path), "-o", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
@@ -259,29 +263,7 @@ def test_validate_and_the_size_estimate_count_the_selected_columns():
 
 def test_cli_simulate_prints_only_the_computed_columns(tmp_path, capsys):
     cfg = tmp_path / "one.toml"
-    cfg.write_text(
-        """
-[run]
-t_end = 0.1
-dt = 1e-4
-[plant]
-m1 = 50.0
-m2 = 500.0
-c1 = 2e6
-c2 = 2e5
-[damper]
-model = "viscous"
-[controller]
-law = "passive"
-command = 2000.0
-[disturbance]
-kind = "harmonic"
-amplitude = 1e-3
-freq_hz = 15.0
-[metrics]
-columns = ["z2_rms", "iso10816_zone"]
-"""
-    )
+    cfg.write_text(one_scenario_toml('["z2_rms", "iso10816_zone"]'))
     assert cli_main(["simulate", str(cfg)]) == 0
     out = capsys.readouterr().out
     assert "z2_rms" in out and "iso10816_zone" in out
