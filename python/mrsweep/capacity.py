@@ -144,7 +144,7 @@ def estimate(
     size = chunk_size or cfg.chunk_size or default_chunk_size(cfg, jobs)
     parts = sum(-(-c.n_scenarios // size) for c in cfg.cases)
     steps = sum(c.n_scenarios * _steps(c) for c in cfg.cases)
-    columns = 5 + len(cfg.swept_keys) + n_metrics() + 2  # an upper bound: every metric
+    columns = 5 + len(cfg.swept_keys) + n_metrics() + 2
     table = cfg.n_scenarios * row_bytes(cfg) + parts * (1024 + PART_OVERHEAD_PER_COLUMN * columns)
     jobs = max(1, jobs)
     core_seconds = steps / NOMINAL_STEPS_PER_SECOND
