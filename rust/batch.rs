@@ -274,6 +274,44 @@ mod tests {
     }
 
     #[test]
+    fn blocks_of_per_lane_tables_equal_the_scalar_path_bit_for_bit() {
+        // Every scenario its own replicate (the 300-replicate cases of a
+        // study): each lane reads its own table, copied lane-major block by
+        // block; 37 scenarios leave a part-empty last block; the gains vary
+        // lane by lane, and the second case has lag and a delay line.
+        let n = 37;
+        let seeds: Vec<u64> = (0..n as u64).map(|i| 1000 + 7 * i).collect();
+        let kp: Vec<f64> = (0..n).map(|i| 1e5 * (i % 3) as f64).collect();
+        for p in [
+            reference()
+                .with_opt("disturbance.kind", "uniform-random")
+                .with("disturbance.amplitude", 1e-3)
+                .with("disturbance.sample_hz", 30.0),
+            reference()
+                .with_opt("disturbance.kind", "band-limited-noise")
+                .with("disturbance.rms", 3e-4)
+                .with("disturbance.f_lo", 0.5)
+                .with("disturbance.f_hi", 40.0)
+                .with_opt("controller.law", "pid")
+                .with("controller.ki", -1e6)
+                .with("damper.tau", 0.01)
+                .with("controller.delay", 1e-3),
+        ] {
+            let p = p.with("run.t_end", 0.25).with("run.dt", 2e-4);
+            let c: Vec<(&str, &[f64])> = vec![("controller.kp", &kp)];
+            let slow = run_batch_with(&p, &c, &seeds, false).unwrap();
+            for isa in [0, 1, 2] {
+                crate::lanes::set_isa_cap(isa);
+                let fast = run_batch_with(&p, &c, &seeds, true).unwrap();
+                assert_eq!(bits(&fast), bits(&slow), "isa level {isa}");
+            }
+            crate::lanes::set_isa_cap(u8::MAX);
+            // The replicates really differ.
+            assert_ne!(slow.metrics[1][0], slow.metrics[1][1]);
+        }
+    }
+
+    #[test]
     fn diverging_lanes_are_marked_alone() {
         // Odd scenarios get strongly negative damping (an idealised actuator)
         // and blow up; their even neighbours in the same lane block do not.

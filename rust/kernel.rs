@@ -208,6 +208,12 @@ enum Base<'a, R: Real> {
         tables: &'a [&'a BaseTable],
         at: usize,
     },
+    /// One whole-run table per lane, copied lane-major block by block.
+    Gathered {
+        tables: &'a [&'a BaseTable],
+        z: Vec<f64>,
+        v: Vec<f64>,
+    },
     /// One realisation for every lane, filled here block by block.
     Shared {
         dist: &'a Disturbance,
@@ -241,6 +247,13 @@ impl<'a, R: Real> Base<'a, R> {
         len: usize,
     ) -> Self {
         if let Some(tables) = tables {
+            if tables.len() > 1 {
+                return Base::Gathered {
+                    tables,
+                    z: vec![0.0; len * R::WIDTH],
+                    v: vec![0.0; len * R::WIDTH],
+                };
+            }
             return Base::Tables { tables, at: 0 };
         }
         let d0 = &lane(0).disturbance;
@@ -280,6 +293,18 @@ impl<'a, R: Real> Base<'a, R> {
     fn refill(&mut self, k: usize, t0: f64, step: f64, m: usize) {
         match self {
             Base::Tables { tables, at } => *at = (k / BLOCK) * tables[0].stride,
+            Base::Gathered { tables, z, v } => {
+                let at = (k / BLOCK) * tables[0].stride;
+                let last = tables.len() - 1;
+                for l in 0..R::WIDTH {
+                    let t = tables[l.min(last)];
+                    let (tz, tv) = (&t.z[at..at + m], &t.v[at..at + m]);
+                    for j in 0..m {
+                        z[j * R::WIDTH + l] = tz[j];
+                        v[j * R::WIDTH + l] = tv[j];
+                    }
+                }
+            }
             Base::Shared { dist, z, v } => dist.fill(t0, step, &mut z[..m], &mut v[..m]),
             Base::Phased { freq, z, v, .. } => fill_unit(*freq, t0, step, &mut z[..m], &mut v[..m]),
             Base::PerLane {
@@ -318,6 +343,13 @@ impl<'a, R: Real> Base<'a, R> {
                 }
             }
             Base::Shared { z, v, .. } => (R::splat(z[j]), R::splat(v[j])),
+            Base::Gathered { z, v, .. } => {
+                let (z, v) = (
+                    &z[j * R::WIDTH..][..R::WIDTH],
+                    &v[j * R::WIDTH..][..R::WIDTH],
+                );
+                (R::from_fn(|l| z[l]), R::from_fn(|l| v[l]))
+            }
             Base::Phased { a, b, d, z, v, .. } => {
                 let (u, w) = (R::splat(z[j]), R::splat(v[j]));
                 (a.mul_add(u, *b * w), a.mul_add(w, -(*d * u)))

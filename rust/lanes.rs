@@ -144,16 +144,24 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
     // One table for every lane and no MR spring, the commonest block: a
     // loop of its own (see kernel::run).
-    let lean = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
+    let one = matches!(tables, Some([_]));
+    let spring = scenarios.iter().any(|s| s.mount.spring.is_some());
     macro_rules! widths {
         ($f:ident) => {
-            match (width, lean) {
-                (4, true) => $f::<4, true, false>(scenarios, tables),
-                (4, false) => $f::<4, false, true>(scenarios, tables),
-                (5, true) => $f::<5, true, false>(scenarios, tables),
-                (5, false) => $f::<5, false, true>(scenarios, tables),
-                (_, true) => $f::<{ crate::model::STATE_LEN }, true, false>(scenarios, tables),
-                (_, false) => $f::<{ crate::model::STATE_LEN }, false, true>(scenarios, tables),
+            match (width, one, spring) {
+                (4, true, false) => $f::<4, true, false>(scenarios, tables),
+                (4, false, false) => $f::<4, false, false>(scenarios, tables),
+                (4, _, true) => $f::<4, false, true>(scenarios, tables),
+                (5, true, false) => $f::<5, true, false>(scenarios, tables),
+                (5, false, false) => $f::<5, false, false>(scenarios, tables),
+                (5, _, true) => $f::<5, false, true>(scenarios, tables),
+                (_, true, false) => {
+                    $f::<{ crate::model::STATE_LEN }, true, false>(scenarios, tables)
+                }
+                (_, false, false) => {
+                    $f::<{ crate::model::STATE_LEN }, false, false>(scenarios, tables)
+                }
+                (_, _, true) => $f::<{ crate::model::STATE_LEN }, false, true>(scenarios, tables),
             }
         };
     }
