@@ -262,6 +262,23 @@ def test_default_chunk_size():
     assert len(tiny.chunks(runner.default_chunk_size(tiny, jobs=2))) >= 8
 
 
+def test_grid_chunks_hold_whole_replicate_groups():
+    # 64 grid points x 10 replicates: chunks of 16 whole points, so each chunk
+    # holds 16 scenarios of every replicate (one lane block per replicate, its
+    # lanes reading one base-motion table).
+    d = config(replications=10, t_end=0.1, dt=1e-3)
+    d["controller"]["kp"] = {"geomspace": [1e4, 1e6, 8]}
+    d["controller"]["kd"] = {"linspace": [1e2, 1e3, 8]}
+    cfg = mrsweep.load_config(d)
+    size = runner.default_chunk_size(cfg, jobs=2)
+    assert size == runner.LANE_BLOCK * 10
+    for start, stop in cfg.chunks(size):
+        ch = cfg.chunk(start, stop)
+        assert np.bincount(ch.replicate).tolist() == [runner.LANE_BLOCK] * 10
+    # Too few scenarios for two such chunks per worker: the usual size.
+    assert runner.default_chunk_size(cfg, jobs=4) % (runner.LANE_BLOCK * 10) != 0
+
+
 def test_resume_keeps_chunk_size(tmp_path):
     out = run(tmp_path, config(), chunk_size=4)
     (out / "scenarios" / "part-00001.parquet").unlink()

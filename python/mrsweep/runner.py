@@ -32,7 +32,7 @@ from mrsweep import _core
 from mrsweep.capacity import check_capacity, check_trace
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError, MrsweepWarning
-from mrsweep.grid import ChunkPlan
+from mrsweep.grid import ChunkPlan, find_case
 from mrsweep.lock import output_lock
 from mrsweep.output import (
     SCENARIOS,
@@ -189,24 +189,29 @@ def _run_chunk(
 # ---------------------------------------------------------------- sizing
 
 
+def _case_steps(case: Any) -> float:
+    """RK4 steps of one scenario of ``case`` (its base t_end / dt; a swept horizon
+    or step: its costliest value)."""
+    t_end = case.params.get("run.t_end", 1.0)
+    dt = case.params.get("run.dt", 1e-3)
+    for ax in case.axes:
+        if ax.values is not None and ax.key == "run.t_end":
+            t_end = float(max(ax.values))
+        if ax.values is not None and ax.key == "run.dt":
+            dt = float(min(ax.values))
+    return max(1.0, t_end / dt)
+
+
 def _steps_per_scenario(cfg: Config) -> float:
     """Mean RK4 steps per scenario (from each case's base t_end / dt)."""
-    total = 0.0
-    for c in cfg.cases:
-        t_end = c.params.get("run.t_end", 1.0)
-        dt = c.params.get("run.dt", 1e-3)
-        for ax in c.axes:  # a swept horizon or step: take its costliest value
-            if ax.values is not None and ax.key == "run.t_end":
-                t_end = float(max(ax.values))
-            if ax.values is not None and ax.key == "run.dt":
-                dt = float(min(ax.values))
-        total += c.n_scenarios * max(1.0, t_end / dt)
+    total = sum(c.n_scenarios * _case_steps(c) for c in cfg.cases)
     return total / max(cfg.n_scenarios, 1)
 
 
 def default_chunk_size(cfg: Config, jobs: int) -> int:
     """Scenarios per chunk: about ``TARGET_CHUNK_STEPS`` RK4 steps, at least
-    ``MIN_CHUNKS_PER_WORKER`` chunks per worker, at most ``MAX_CHUNK_SIZE``."""
+    ``MIN_CHUNKS_PER_WORKER`` chunks per worker, at most ``MAX_CHUNK_SIZE``;
+    then, for a grid, whole replicate groups (see :func:`_replicate_groups`)."""
     by_work = TARGET_CHUNK_STEPS / _steps_per_scenario(cfg)
     by_balance = cfg.n_scenarios / (MIN_CHUNKS_PER_WORKER * max(jobs, 1))
     size = max(1, int(min(by_work, by_balance, MAX_CHUNK_SIZE)))
@@ -217,7 +222,31 @@ def default_chunk_size(cfg: Config, jobs: int) -> int:
     size -= size % LANE_BLOCK
     n_chunks = -(-cfg.n_scenarios // size)
     blocks = -(-cfg.n_scenarios // (n_chunks * LANE_BLOCK))
-    return min(size, blocks * LANE_BLOCK)
+    size = min(size, blocks * LANE_BLOCK)
+    return _replicate_groups(cfg, jobs, size)
+
+
+def _replicate_groups(cfg: Config, jobs: int, size: int) -> int:
+    """``size``, or a multiple of ``LANE_BLOCK`` x replications near it.
+
+    Under common random numbers every grid point of a case sees the same
+    replicates. A chunk of LANE_BLOCK whole grid points (of R replicates each)
+    holds LANE_BLOCK scenarios of each replicate, which the core sorts into one
+    lane block: its lanes read one base-motion table (rust/kernel.rs, ONE_TABLE),
+    about 1.5x the speed of a block whose lanes read a table each (16 tables
+    stream from memory where one stays in cache). Chunks start at their case's
+    first id, so such a size keeps every chunk of the grid on whole points.
+    Taken for the case with the most work when it has at least LANE_BLOCK
+    points, the group fits ``MAX_CHUNK_SIZE``, and every worker still gets at
+    least two chunks' worth of the run's work; the results never depend on it.
+    """
+    heavy = max(cfg.cases, key=lambda c: c.n_scenarios * _case_steps(c), default=None)
+    if heavy is None or heavy.replications < 2 or heavy.n_points < LANE_BLOCK:
+        return size
+    group = LANE_BLOCK * heavy.replications
+    if group > MAX_CHUNK_SIZE or 2 * max(jobs, 1) * group > cfg.n_scenarios:
+        return size
+    return group * max(1, min(size // group, MAX_CHUNK_SIZE // group))
 
 
 # ---------------------------------------------------------------- backends
@@ -648,8 +677,18 @@ def _run_pending(
     parent = os.getpid()
     inflight: dict[int, Any] = {}  # chunks dispatched and not yet written (<= 2 per worker)
 
+    steps = {c.index: _case_steps(c) for c in cfg.cases}
+
+    def work(i: int) -> float:
+        start, stop = plan[i]
+        return (stop - start) * steps[find_case(cfg.cases, start).index]
+
+    # Largest first (the longest-processing-time rule): the run does not end
+    # on one worker finishing a large chunk alone. The order changes no result.
+    order = sorted(pending, key=work, reverse=True)
+
     def tasks() -> Iterator[Any]:
-        for i in pending:
+        for i in order:
             start, stop = plan[i]
             ch = inflight[i] = cfg.chunk(start, stop)
             case = ch.case
