@@ -279,6 +279,37 @@ def test_grid_chunks_hold_whole_replicate_groups():
     assert runner.default_chunk_size(cfg, jobs=4) % (runner.LANE_BLOCK * 10) != 0
 
 
+def test_calibrated_estimate_is_within_a_factor_of_the_measured_run():
+    # What `validate` prints: each case's rate measured on one lane block as the
+    # run forms it, against the core's CPU time over the run's chunks (a grid of
+    # 16 points, whose blocks share a few tables, and a single point, whose
+    # lanes read a table each; 48 replicates). The estimate it replaced, 4
+    # scenarios in a 16-lane block, said several times the time.
+    import time
+
+    from mrsweep.capacity import estimate
+
+    d = config(replications=48, t_end=1.0, dt=2e-4)
+    d["controller"]["kp"] = {"geomspace": [1e4, 1e6, 4]}
+    d["controller"]["kd"] = {"linspace": [1e2, 1e3, 4]}
+    d["case"] = [
+        {"name": "grid"},
+        {"name": "one", "controller": {"kp": 1e5, "kd": 1e3}},
+    ]
+    cfg = mrsweep.load_config(d)
+    est = estimate(cfg, jobs=1, calibrate=True)
+    assert est.calibrated
+    measured = []
+    for _ in range(3):
+        t = time.thread_time()
+        for start, stop in cfg.chunks(runner.default_chunk_size(cfg, 1)):
+            ch = cfg.chunk(start, stop)
+            c = ch.case
+            runner._batch(c.options, c.params, ch.columns, ch.seed, c.arrays or None)
+        measured.append(time.thread_time() - t)
+    assert min(measured) / 2 < est.seconds < 2 * min(measured), (est, measured)
+
+
 def test_resume_keeps_chunk_size(tmp_path):
     out = run(tmp_path, config(), chunk_size=4)
     (out / "scenarios" / "part-00001.parquet").unlink()

@@ -11,7 +11,8 @@ as a config error that names the axes, a sweep that
 The estimates are upper bounds for the disk (uncompressed float64 columns plus
 Parquet's per-part overhead) and a rough guide for the time (the nominal rate
 of ``benches/README.md``'s ``mrsweep run`` rows; real rates depend on the CPU,
-the damper model and the controller).
+the damper model and the controller) — or, calibrated (``validate``), each
+case's rate measured on one lane block of its scenarios (:func:`case_rate`).
 """
 
 from __future__ import annotations
@@ -40,10 +41,10 @@ TRACE_ROW_BYTES = 12 * 8
 MAX_TRACE_BYTES = 2 << 30
 
 
-#: Calibration: RK4 steps per scenario and scenarios per case of the short
-#: timing run ``validate`` makes of every case.
-CALIBRATION_STEPS = 2_000
-CALIBRATION_SCENARIOS = 4
+#: Calibration: RK4 steps per scenario of the short timing run ``validate``
+#: makes of one lane block of every case (long enough that building the block
+#: is a few per cent of running it).
+CALIBRATION_STEPS = 10_000
 
 
 @dataclass(frozen=True)
@@ -110,27 +111,40 @@ def row_bytes(cfg: Any) -> int:
     return 8 * (4 + len(cfg.swept_keys) + n_metrics() + 1) + 2 * 4
 
 
-def case_rate(case: Any, cfg: Any) -> float:
-    """RK4 steps per second of one core on ``case``: a few of its scenarios,
-    cut to ``CALIBRATION_STEPS`` steps, through the core (disturbances such as
-    band-limited noise cost ten times a harmonic's)."""
+def case_rate(case: Any, cfg: Any, chunk_size: int | None = None) -> float:
+    """RK4 steps per CPU second of one core on ``case``, measured on one lane
+    block as the run forms it: the case's first chunk (``chunk_size``
+    scenarios) in the order the core sorts a chunk into blocks (by seed, so
+    lanes of one replicate share its base-motion table), its first
+    ``LANE_BLOCK`` scenarios, cut to ``CALIBRATION_STEPS`` steps. The better of
+    two runs by this thread's CPU time (the core runs in the calling thread),
+    so neither the first run's table building nor the machine's other load
+    counts. A block of fewer scenarios would run part-empty: 4 scenarios in a
+    16-lane block measure a quarter of the rate."""
     from mrsweep import _core
+    from mrsweep.runner import LANE_BLOCK
 
-    n = min(CALIBRATION_SCENARIOS, case.n_scenarios)
-    ch = cfg.chunk(case.first_id, case.first_id + n)
+    size = min(chunk_size or case.n_scenarios, case.n_scenarios)
+    ch = cfg.chunk(case.first_id, case.first_id + size)
+    pick = np.lexsort((np.arange(len(ch.seed)), ch.seed))[:LANE_BLOCK]
+    n = len(pick)
+    seeds = np.ascontiguousarray(np.asarray(ch.seed)[pick])
+    columns = {k: np.ascontiguousarray(np.asarray(v)[pick]) for k, v in ch.columns.items()}
     params = dict(case.params)
-    columns = dict(ch.columns)
     dt = float(np.min(columns["run.dt"])) if "run.dt" in columns else params["run.dt"]
     t_end = min(_steps(case), CALIBRATION_STEPS) * dt
     params.update({"run.t_end": t_end, "run.t_start_metrics": 0.0, "run.dt": dt})
     for key in ("run.t_end", "run.t_start_metrics", "run.dt"):
         if key in columns:
             columns[key] = np.full(n, params[key])
-    t0 = time.perf_counter()
     params, columns = with_gains(case.options, params, columns)
-    out = _core.run_batch(case.options, params, columns, ch.seed, case.arrays or None)
-    wall = time.perf_counter() - t0
-    return float(out["steps"]) / wall if wall > 0 and out["steps"] else NOMINAL_STEPS_PER_SECOND
+    best, steps = float("inf"), 0.0
+    for _ in range(2):
+        t0 = time.thread_time()
+        out = _core.run_batch(case.options, params, columns, seeds, case.arrays or None)
+        best = min(best, time.thread_time() - t0)
+        steps = float(out["steps"])
+    return steps / best if best > 0 and steps else NOMINAL_STEPS_PER_SECOND
 
 
 def estimate(
@@ -151,7 +165,9 @@ def estimate(
     if calibrate:
         try:
             core_seconds = sum(
-                c.n_scenarios * _steps(c) / case_rate(c, cfg) for c in cfg.cases if c.n_scenarios
+                c.n_scenarios * _steps(c) / case_rate(c, cfg, size)
+                for c in cfg.cases
+                if c.n_scenarios
             )
             calibrated = True
         except (ValueError, KeyError):  # a case the short run cannot take: stay nominal
