@@ -296,14 +296,14 @@ impl<'a, R: Real> Base<'a, R> {
             Base::Gathered { tables, z, v } => {
                 let at = (k / BLOCK) * tables[0].stride;
                 let last = tables.len() - 1;
-                for l in 0..R::WIDTH {
-                    let t = tables[l.min(last)];
-                    let (tz, tv) = (&t.z[at..at + m], &t.v[at..at + m]);
-                    for j in 0..m {
-                        z[j * R::WIDTH + l] = tz[j];
-                        v[j * R::WIDTH + l] = tv[j];
-                    }
-                }
+                let lane_z: Vec<&[f64]> = (0..R::WIDTH)
+                    .map(|l| &tables[l.min(last)].z[at..at + m])
+                    .collect();
+                let lane_v: Vec<&[f64]> = (0..R::WIDTH)
+                    .map(|l| &tables[l.min(last)].v[at..at + m])
+                    .collect();
+                interleave::<R>(&lane_z, &mut z[..m * R::WIDTH]);
+                interleave::<R>(&lane_v, &mut v[..m * R::WIDTH]);
             }
             Base::Shared { dist, z, v } => dist.fill(t0, step, &mut z[..m], &mut v[..m]),
             Base::Phased { freq, z, v, .. } => fill_unit(*freq, t0, step, &mut z[..m], &mut v[..m]),
@@ -355,6 +355,25 @@ impl<'a, R: Real> Base<'a, R> {
                 (a.mul_add(u, *b * w), a.mul_add(w, -(*d * u)))
             }
             Base::PerLane { z, v, .. } => (z[j], v[j]),
+        }
+    }
+}
+
+/// `dst[j·W + l] = src[l][j]`: W lanes' samples side by side, a row of W
+/// values per sample, written row by row (one lane at a time would store
+/// W apart, a cache line per value).
+#[inline(always)]
+fn interleave<R: Real>(src: &[&[f64]], dst: &mut [f64]) {
+    let w = R::WIDTH;
+    let src = &src[..w];
+    let m = dst.len() / w;
+    for l in src {
+        assert!(l.len() >= m);
+    }
+    for (j, row) in dst.chunks_exact_mut(w).enumerate() {
+        for (d, s) in row.iter_mut().zip(src) {
+            // SAFETY: j < m <= every source's length (checked above).
+            *d = unsafe { *s.get_unchecked(j) };
         }
     }
 }
