@@ -371,12 +371,29 @@ fn interleave<R: Real>(src: &[&[f64]], dst: &mut [f64]) {
         assert!(l.len() >= m);
     }
     for (j, row) in dst.chunks_exact_mut(w).enumerate() {
+        if j % 8 == 0 {
+            // 16 sources at once are more streams than the hardware
+            // prefetcher follows: ask for each one's line 512 B ahead.
+            #[cfg(target_arch = "x86_64")]
+            for s in src {
+                if j + PREFETCH_AHEAD < s.len() {
+                    // SAFETY: a prefetch of an address inside the slice.
+                    unsafe {
+                        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                        _mm_prefetch::<_MM_HINT_T0>(s.as_ptr().add(j + PREFETCH_AHEAD) as *const i8);
+                    }
+                }
+            }
+        }
         for (d, s) in row.iter_mut().zip(src) {
             // SAFETY: j < m <= every source's length (checked above).
             *d = unsafe { *s.get_unchecked(j) };
         }
     }
 }
+
+/// How far ahead [`interleave`] prefetches (samples: 8 cache lines).
+const PREFETCH_AHEAD: usize = 64;
 
 /// The mount at an RK4 stage: base motion and the force on m2 at t + h/2
 /// and t + h, the held command.
