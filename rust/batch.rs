@@ -59,8 +59,9 @@ fn run_listed(scenarios: &[Scenario], ids: &[usize], results: &mut [Option<SimRe
     let block: Vec<&Scenario> = ids.iter().map(|&i| &scenarios[i]).collect();
     let first = block[0];
     // Whole-run tables from the process-wide cache: one when the block
-    // shares a realisation, else one per lane (harmonics of one frequency
-    // share a unit phasor instead).
+    // shares a realisation, else one per lane, which the kernel copies into
+    // rows of lanes block by block (harmonics of one frequency share a unit
+    // phasor instead).
     let shared = block.iter().all(|s| s.disturbance == first.disturbance);
     let tables: Option<Vec<Arc<BaseTable>>> = if shared {
         table_for(first).map(|t| vec![t])

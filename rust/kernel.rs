@@ -203,12 +203,13 @@ pub fn one_frequency(block: &[&Scenario]) -> bool {
 
 /// Where a block's base motion comes from, refilled every BLOCK steps.
 enum Base<'a, R: Real> {
-    /// Whole-run tables: one for every lane, or one per lane.
-    Tables {
-        tables: &'a [&'a BaseTable],
-        at: usize,
-    },
-    /// One whole-run table per lane, copied lane-major block by block.
+    /// One whole-run table for every lane (a loop compiled with
+    /// `ONE_TABLE` = false: an MR spring's blocks).
+    Table { table: &'a BaseTable, at: usize },
+    /// One whole-run table per lane, copied block by block into rows of
+    /// `R::WIDTH` values, one row per sample (read as one vector, where
+    /// gathering a value from each lane's table at every stage ran at a
+    /// third of the one-table speed).
     Gathered {
         tables: &'a [&'a BaseTable],
         z: Vec<f64>,
@@ -247,14 +248,14 @@ impl<'a, R: Real> Base<'a, R> {
         len: usize,
     ) -> Self {
         if let Some(tables) = tables {
-            if tables.len() > 1 {
-                return Base::Gathered {
-                    tables,
-                    z: vec![0.0; len * R::WIDTH],
-                    v: vec![0.0; len * R::WIDTH],
-                };
+            if let [table] = tables {
+                return Base::Table { table, at: 0 };
             }
-            return Base::Tables { tables, at: 0 };
+            return Base::Gathered {
+                tables,
+                z: vec![0.0; len * R::WIDTH],
+                v: vec![0.0; len * R::WIDTH],
+            };
         }
         let d0 = &lane(0).disturbance;
         if (0..R::WIDTH).all(|l| lane(l).disturbance == *d0) {
@@ -292,7 +293,7 @@ impl<'a, R: Real> Base<'a, R> {
     /// The samples of the BLOCK steps from step k: m half-step samples from t0.
     fn refill(&mut self, k: usize, t0: f64, step: f64, m: usize) {
         match self {
-            Base::Tables { tables, at } => *at = (k / BLOCK) * tables[0].stride,
+            Base::Table { table, at } => *at = (k / BLOCK) * table.stride,
             Base::Gathered { tables, z, v } => {
                 let at = (k / BLOCK) * tables[0].stride;
                 let last = tables.len() - 1;
@@ -329,19 +330,7 @@ impl<'a, R: Real> Base<'a, R> {
     #[inline(always)]
     fn at(&self, j: usize) -> (R, R) {
         match self {
-            Base::Tables { tables, at } => {
-                if tables.len() == 1 {
-                    let t = tables[0];
-                    (R::splat(t.z[at + j]), R::splat(t.v[at + j]))
-                } else {
-                    let last = tables.len() - 1;
-                    let i = at + j;
-                    (
-                        R::from_fn(|l| tables[l.min(last)].z[i]),
-                        R::from_fn(|l| tables[l.min(last)].v[i]),
-                    )
-                }
-            }
+            Base::Table { table, at } => (R::splat(table.z[at + j]), R::splat(table.v[at + j])),
             Base::Shared { z, v, .. } => (R::splat(z[j]), R::splat(v[j])),
             Base::Gathered { z, v, .. } => {
                 let (z, v) = (
