@@ -86,7 +86,7 @@ def human_seconds(s: float) -> str:
     return f"{s / 86400:.3g} days"
 
 
-def _steps(case: Any) -> float:
+def case_steps(case: Any) -> float:
     """RK4 steps of one scenario of ``case`` (its costliest swept t_end and dt)."""
     t_end = case.params.get("run.t_end", 1.0)
     dt = case.params.get("run.dt", 1e-3)
@@ -132,7 +132,7 @@ def case_rate(case: Any, cfg: Any, chunk_size: int | None = None) -> float:
     columns = {k: np.ascontiguousarray(np.asarray(v)[pick]) for k, v in ch.columns.items()}
     params = dict(case.params)
     dt = float(np.min(columns["run.dt"])) if "run.dt" in columns else params["run.dt"]
-    t_end = min(_steps(case), CALIBRATION_STEPS) * dt
+    t_end = min(case_steps(case), CALIBRATION_STEPS) * dt
     params.update({"run.t_end": t_end, "run.t_start_metrics": 0.0, "run.dt": dt})
     for key in ("run.t_end", "run.t_start_metrics", "run.dt"):
         if key in columns:
@@ -156,7 +156,7 @@ def estimate(
 
     size = chunk_size or cfg.chunk_size or default_chunk_size(cfg, jobs)
     parts = sum(-(-c.n_scenarios // size) for c in cfg.cases)
-    steps = sum(c.n_scenarios * _steps(c) for c in cfg.cases)
+    steps = sum(c.n_scenarios * case_steps(c) for c in cfg.cases)
     columns = 5 + len(cfg.swept_keys) + n_metrics() + 2
     table = cfg.n_scenarios * row_bytes(cfg) + parts * (1024 + PART_OVERHEAD_PER_COLUMN * columns)
     jobs = max(1, jobs)
@@ -165,7 +165,7 @@ def estimate(
     if calibrate:
         try:
             core_seconds = sum(
-                c.n_scenarios * _steps(c) / case_rate(c, cfg, size)
+                c.n_scenarios * case_steps(c) / case_rate(c, cfg, size)
                 for c in cfg.cases
                 if c.n_scenarios
             )

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from mrsweep import _core
-from mrsweep.capacity import check_capacity, check_trace
+from mrsweep.capacity import case_steps, check_capacity, check_trace
 from mrsweep.config import Config, load_config
 from mrsweep.errors import ConfigError, MrsweepWarning
 from mrsweep.grid import ChunkPlan, find_case
@@ -189,22 +189,9 @@ def _run_chunk(
 # ---------------------------------------------------------------- sizing
 
 
-def _case_steps(case: Any) -> float:
-    """RK4 steps of one scenario of ``case`` (its base t_end / dt; a swept horizon
-    or step: its costliest value)."""
-    t_end = case.params.get("run.t_end", 1.0)
-    dt = case.params.get("run.dt", 1e-3)
-    for ax in case.axes:
-        if ax.values is not None and ax.key == "run.t_end":
-            t_end = float(max(ax.values))
-        if ax.values is not None and ax.key == "run.dt":
-            dt = float(min(ax.values))
-    return max(1.0, t_end / dt)
-
-
 def _steps_per_scenario(cfg: Config) -> float:
     """Mean RK4 steps per scenario (from each case's base t_end / dt)."""
-    total = sum(c.n_scenarios * _case_steps(c) for c in cfg.cases)
+    total = sum(c.n_scenarios * case_steps(c) for c in cfg.cases)
     return total / max(cfg.n_scenarios, 1)
 
 
@@ -240,7 +227,7 @@ def _replicate_groups(cfg: Config, jobs: int, size: int) -> int:
     points, the group fits ``MAX_CHUNK_SIZE``, and every worker still gets at
     least two chunks' worth of the run's work; the results never depend on it.
     """
-    heavy = max(cfg.cases, key=lambda c: c.n_scenarios * _case_steps(c), default=None)
+    heavy = max(cfg.cases, key=lambda c: c.n_scenarios * case_steps(c), default=None)
     if heavy is None or heavy.replications < 2 or heavy.n_points < LANE_BLOCK:
         return size
     group = LANE_BLOCK * heavy.replications
@@ -677,7 +664,7 @@ def _run_pending(
     parent = os.getpid()
     inflight: dict[int, Any] = {}  # chunks dispatched and not yet written (<= 2 per worker)
 
-    steps = {c.index: _case_steps(c) for c in cfg.cases}
+    steps = {c.index: case_steps(c) for c in cfg.cases}
 
     def work(i: int) -> float:
         start, stop = plan[i]
