@@ -54,6 +54,15 @@ pub fn build_scenarios(
     Ok(out)
 }
 
+/// The order a chunk's scenarios run in: by block key (rust/lanes.rs), then
+/// seed (so a lane block's scenarios share replicates, hence tables), then
+/// index. Lane blocks are runs of this order.
+pub fn lane_order(scenarios: &[Scenario], seeds: &[u64]) -> Vec<usize> {
+    let mut ids: Vec<usize> = (0..scenarios.len()).collect();
+    ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
+    ids
+}
+
 /// Runs the lane block of `scenarios[ids]`, storing its results.
 fn run_listed(scenarios: &[Scenario], ids: &[usize], results: &mut [Option<SimResult>]) {
     let block: Vec<&Scenario> = ids.iter().map(|&i| &scenarios[i]).collect();
@@ -92,8 +101,11 @@ pub fn run_batch_with(
             *r = Some(s.run(0));
         }
     }
-    let mut lane_ids: Vec<usize> = if fast { (0..n).collect() } else { Vec::new() };
-    lane_ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
+    let lane_ids: Vec<usize> = if fast {
+        lane_order(&scenarios, seeds)
+    } else {
+        Vec::new()
+    };
     let lanes = block_lanes();
     // The lane blocks: runs of up to `lanes` scenarios that may run together.
     let mut blocks: Vec<(usize, usize)> = Vec::new();

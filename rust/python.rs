@@ -10,7 +10,7 @@ use numpy::{IntoPyArray, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use crate::batch::run_batch;
+use crate::batch::{build_scenarios, lane_order, run_batch};
 use crate::damper::{Damper, BOUC_WEN_PRESETS};
 use crate::error::Error;
 use crate::metrics::{METRIC_DEFINITIONS, METRIC_NAMES, METRIC_UNITS};
@@ -142,6 +142,32 @@ fn run_batch_py<'py>(
     d.set_item("diverged_at", out.diverged_at.into_pyarray(py))?;
     d.set_item("steps", out.steps)?;
     Ok(d)
+}
+
+/// The order `run_batch` runs a chunk's scenarios in (block key, seed,
+/// index; lane blocks are runs of it): `validate` times one block from it.
+#[pyfunction(name = "lane_order")]
+#[pyo3(signature = (options, params, columns, seeds, arrays = None))]
+fn lane_order_py<'py>(
+    py: Python<'py>,
+    options: HashMap<String, String>,
+    params: HashMap<String, f64>,
+    columns: HashMap<String, PyReadonlyArray1<'py, f64>>,
+    seeds: PyReadonlyArray1<'py, u64>,
+    arrays: Option<HashMap<String, PyReadonlyArray1<'py, f64>>>,
+) -> PyResult<Bound<'py, numpy::PyArray1<u64>>> {
+    let p = to_params(options, params, arrays)?;
+    let cols: Vec<(&str, &[f64])> = columns
+        .iter()
+        .map(|(k, v)| Ok((k.as_str(), v.as_slice()?)))
+        .collect::<PyResult<_>>()?;
+    let seeds = seeds.as_slice()?;
+    let scenarios = build_scenarios(&p, &cols, seeds)?;
+    let order: Vec<u64> = lane_order(&scenarios, seeds)
+        .into_iter()
+        .map(|i| i as u64)
+        .collect();
+    Ok(order.into_pyarray(py))
 }
 
 /// Default of a key as a Python value (None when unset or required).
@@ -310,6 +336,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_py, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_py, m)?)?;
     m.add_function(wrap_pyfunction!(run_batch_py, m)?)?;
+    m.add_function(wrap_pyfunction!(lane_order_py, m)?)?;
     m.add_function(wrap_pyfunction!(schema_py, m)?)?;
     m.add_function(wrap_pyfunction!(damper_properties_py, m)?)?;
     m.add_function(wrap_pyfunction!(plant_properties_py, m)?)?;

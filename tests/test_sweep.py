@@ -310,6 +310,37 @@ def test_calibrated_estimate_is_within_a_factor_of_the_measured_run():
     assert min(measured) / 2 < est.seconds < 2 * min(measured), (est, measured)
 
 
+def _core_seconds(cfg, jobs=1):
+    """The core's CPU time over the run's chunks, the best of three."""
+    import time
+
+    best = float("inf")
+    for _ in range(3):
+        t = time.thread_time()
+        for start, stop in cfg.chunks(runner.default_chunk_size(cfg, jobs)):
+            ch = cfg.chunk(start, stop)
+            c = ch.case
+            runner._batch(c.options, c.params, ch.columns, ch.seed, c.arrays or None)
+        best = min(best, time.thread_time() - t)
+    return best
+
+
+def test_calibrated_estimate_samples_a_block_as_the_core_forms_it():
+    # A design whose rows draw the measurement delay: the core sorts a chunk's
+    # scenarios by delay (a block shares its delay line) before seed, so the
+    # run's blocks are full; 16 scenarios of one seed would hold many delays,
+    # blocks of a lane or two, and say several times the run's time.
+    from mrsweep.capacity import estimate
+
+    d = config(replications=4, t_end=1.0, dt=2e-4)
+    d["controller"].update(kp=1e5, kd=1e3, delay={"uniform": [0.0, 2e-3]})
+    d["design"] = {"method": "sobol", "n": 128}
+    cfg = mrsweep.load_config(d)
+    est = estimate(cfg, jobs=1, calibrate=True)
+    measured = _core_seconds(cfg)
+    assert measured / 2 < est.seconds < 2 * measured, (est, measured)
+
+
 def test_resume_keeps_chunk_size(tmp_path):
     out = run(tmp_path, config(), chunk_size=4)
     (out / "scenarios" / "part-00001.parquet").unlink()

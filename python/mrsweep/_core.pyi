@@ -41,6 +41,16 @@ def run_batch(
     """Run a chunk with the GIL released: metric columns, `status` codes
     (0 ok, 1 diverged), `diverged_at`, and the total `steps`."""
 
+def lane_order(
+    options: dict[str, str],
+    params: dict[str, float],
+    columns: dict[str, npt.NDArray[np.float64]],
+    seeds: npt.NDArray[np.uint64],
+    arrays: dict[str, npt.NDArray[np.float64]] | None = None,
+) -> npt.NDArray[np.uint64]:
+    """The order `run_batch` runs a chunk's scenarios in (block key, seed,
+    index): its lane blocks are runs of this order."""
+
 def schema() -> dict[str, Any]:
     """The config schema of `rust/schema.rs`: `sections` (each with `name`,
     `selector`, `in_case`, `doc` and `keys`: `name`, `type`, `choices`,

@@ -114,7 +114,8 @@ def row_bytes(cfg: Any) -> int:
 def case_rate(case: Any, cfg: Any, chunk_size: int | None = None) -> float:
     """RK4 steps per CPU second of one core on ``case``, measured on one lane
     block as the run forms it: the case's first chunk (``chunk_size``
-    scenarios) in the order the core sorts a chunk into blocks (by seed, so
+    scenarios) in the order the core runs a chunk in (``_core.lane_order``: by
+    block key, so a block's lanes share a schedule and delay, then seed, so
     lanes of one replicate share its base-motion table), its first
     ``LANE_BLOCK`` scenarios, cut to ``CALIBRATION_STEPS`` steps. The better of
     two runs by this thread's CPU time (the core runs in the calling thread),
@@ -126,18 +127,20 @@ def case_rate(case: Any, cfg: Any, chunk_size: int | None = None) -> float:
 
     size = min(chunk_size or case.n_scenarios, case.n_scenarios)
     ch = cfg.chunk(case.first_id, case.first_id + size)
-    pick = np.lexsort((np.arange(len(ch.seed)), ch.seed))[:LANE_BLOCK]
+    params, columns = with_gains(case.options, dict(case.params), dict(ch.columns))
+    columns = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in columns.items()}
+    seeds = np.ascontiguousarray(ch.seed, dtype=np.uint64)
+    order = _core.lane_order(case.options, params, columns, seeds, case.arrays or None)
+    pick = order[:LANE_BLOCK].astype(np.intp)
     n = len(pick)
-    seeds = np.ascontiguousarray(np.asarray(ch.seed)[pick])
-    columns = {k: np.ascontiguousarray(np.asarray(v)[pick]) for k, v in ch.columns.items()}
-    params = dict(case.params)
+    seeds = seeds[pick]
+    columns = {k: v[pick] for k, v in columns.items()}
     dt = float(np.min(columns["run.dt"])) if "run.dt" in columns else params["run.dt"]
     t_end = min(case_steps(case), CALIBRATION_STEPS) * dt
     params.update({"run.t_end": t_end, "run.t_start_metrics": 0.0, "run.dt": dt})
     for key in ("run.t_end", "run.t_start_metrics", "run.dt"):
         if key in columns:
             columns[key] = np.full(n, params[key])
-    params, columns = with_gains(case.options, params, columns)
     best, steps = float("inf"), 0.0
     for _ in range(2):
         t0 = time.thread_time()
