@@ -116,6 +116,16 @@ fn simulate_py<'py>(
     Ok((metrics, trace))
 }
 
+/// A chunk's swept columns as the core takes them (key, values).
+fn column_slices<'a>(
+    columns: &'a HashMap<String, PyReadonlyArray1<'_, f64>>,
+) -> PyResult<Vec<(&'a str, &'a [f64])>> {
+    columns
+        .iter()
+        .map(|(k, v)| Ok((k.as_str(), v.as_slice()?)))
+        .collect()
+}
+
 /// A chunk: base params, swept columns and seeds in; metric columns out.
 #[pyfunction(name = "run_batch")]
 #[pyo3(signature = (options, params, columns, seeds, arrays = None))]
@@ -128,10 +138,7 @@ fn run_batch_py<'py>(
     arrays: Option<HashMap<String, PyReadonlyArray1<'py, f64>>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = to_params(options, params, arrays)?;
-    let cols: Vec<(&str, &[f64])> = columns
-        .iter()
-        .map(|(k, v)| Ok((k.as_str(), v.as_slice()?)))
-        .collect::<PyResult<_>>()?;
+    let cols = column_slices(&columns)?;
     let seeds = seeds.as_slice()?;
     let out = detached(py, || run_batch(&p, &cols, seeds))?;
     let d = PyDict::new(py);
@@ -157,10 +164,7 @@ fn lane_order_py<'py>(
     arrays: Option<HashMap<String, PyReadonlyArray1<'py, f64>>>,
 ) -> PyResult<Bound<'py, numpy::PyArray1<u64>>> {
     let p = to_params(options, params, arrays)?;
-    let cols: Vec<(&str, &[f64])> = columns
-        .iter()
-        .map(|(k, v)| Ok((k.as_str(), v.as_slice()?)))
-        .collect::<PyResult<_>>()?;
+    let cols = column_slices(&columns)?;
     let seeds = seeds.as_slice()?;
     let scenarios = build_scenarios(&p, &cols, seeds)?;
     let order: Vec<u64> = lane_order(&scenarios, seeds)
