@@ -38,7 +38,11 @@
 //! is not an RK4 state: every RK4 stage takes it from z at the sub-step's
 //! start, φ₀, and the stage's φ, z = Z(z(φ₀), φ − φ₀), the solution of dz/dφ
 //! over the stage's Δφ (z's ODE at the sign of Δφ), and after the sub-step z
-//! and φ₀ move on to its end ([`DamperConsts::end_substep`]). Z is integrated
+//! and φ₀ move on to its end ([`DamperConsts::end_substep`]). For n = 2 with
+//! β = γ (the published parameters) Z is the exact solution in closed form
+//! (a linear stretch, then a Riccati equation's tanh flow: one division,
+//! the same cost at any stroke rate; [`BoucWenConsts::advance_z`]).
+//! Otherwise Z is integrated
 //! in φ by RK4 in as many steps as |Δφ| needs, each with h_φ·L ≤ 1 for L =
 //! n·(β+γ)·max(|z|, z_b)^(n−1), the Lipschitz bound of dz/dφ: at rest one
 //! step, in a fast stroke as many as its Δφ asks for, so the update is stable
@@ -221,7 +225,7 @@ impl BoucWen {
         u: f64,
         v: f64,
     ) -> (f64, f64, f64, f64, f64) {
-        BoucWenConsts::<f64>::gather(|_| self).eval(BwPower::of(self.n), x, xd, y, z, u, v)
+        BoucWenConsts::<f64>::gather(|_| self).eval(BwPower::of(self), x, xd, y, z, u, v)
     }
 }
 
@@ -438,20 +442,27 @@ impl Damper {
     }
 }
 
-/// How Bouc–Wen's z·|z|^(n−1) and |z|^n are formed: n = 2 (the published
-/// value) and n = 1 without powf. Uniform over a lane block.
+/// How Bouc–Wen's z·|z|^(n−1) and |z|^n are formed — n = 2 (the published
+/// value) and n = 1 without powf — and how z is advanced in φ: in closed
+/// form for n = 2 with β = γ (the published values, `TwoEqual`:
+/// [`BoucWenConsts::advance_z`]), by RK4 in φ otherwise. Uniform over a lane
+/// block (scenarios of different classes are grouped into different blocks).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum BwPower {
     Two,
     One,
     General,
+    /// n = 2 and β = γ.
+    TwoEqual,
 }
 
 impl BwPower {
-    pub fn of(n: f64) -> Self {
-        if n == 2.0 {
+    pub fn of(bw: &BoucWen) -> Self {
+        if bw.n == 2.0 && bw.beta == bw.gamma {
+            BwPower::TwoEqual
+        } else if bw.n == 2.0 {
             BwPower::Two
-        } else if n == 1.0 {
+        } else if bw.n == 1.0 {
             BwPower::One
         } else {
             BwPower::General
@@ -472,7 +483,7 @@ impl Damper {
         match &self.model {
             DamperModel::Viscous => DamperKind::Viscous,
             DamperModel::Bingham { .. } => DamperKind::Bingham,
-            DamperModel::BoucWen(bw) => DamperKind::BoucWen(BwPower::of(bw.n)),
+            DamperModel::BoucWen(bw) => DamperKind::BoucWen(BwPower::of(bw)),
         }
     }
 }
@@ -497,6 +508,11 @@ pub struct BoucWenConsts<R: Real> {
     /// n·(β + γ) and z's bound: the Lipschitz bound of dz/dφ.
     n_beta_gamma: R,
     z_bound: R,
+    /// The closed form's constants (n = 2, β = γ): 1/A, 1/z_b and
+    /// k = √(A·(β + γ)).
+    inv_a: R,
+    inv_z_bound: R,
+    k: R,
 }
 
 impl<R: Real> BoucWenConsts<R> {
@@ -519,6 +535,9 @@ impl<R: Real> BoucWenConsts<R> {
             neg_eta: R::from_fn(|l| -bw(l).eta),
             n_beta_gamma: R::from_fn(|l| bw(l).n * (bw(l).beta + bw(l).gamma)),
             z_bound: R::from_fn(|l| bw(l).z_bound()),
+            inv_a: R::from_fn(|l| 1.0 / bw(l).a),
+            inv_z_bound: R::from_fn(|l| 1.0 / bw(l).z_bound()),
+            k: R::from_fn(|l| (bw(l).a * (bw(l).beta + bw(l).gamma)).sqrt()),
         }
     }
 
@@ -527,7 +546,7 @@ impl<R: Real> BoucWenConsts<R> {
     fn powers(&self, power: BwPower, z: R) -> (R, R) {
         let az = z.abs();
         match power {
-            BwPower::Two => (z * az, z * z),
+            BwPower::Two | BwPower::TwoEqual => (z * az, z * z),
             BwPower::One => (z, az),
             BwPower::General => {
                 let p = az.powf(self.n_minus_1);
@@ -572,9 +591,12 @@ impl<R: Real> BoucWenConsts<R> {
         if R::all(dphi.eq(zero)) {
             return z0;
         }
+        if power == BwPower::TwoEqual {
+            return self.advance_z_closed(z0, dphi);
+        }
         let zhat = z0.abs().max(self.z_bound);
         let lip = match power {
-            BwPower::Two => self.n_beta_gamma * zhat,
+            BwPower::Two | BwPower::TwoEqual => self.n_beta_gamma * zhat,
             BwPower::One => self.n_beta_gamma,
             BwPower::General => self.n_beta_gamma * zhat.powf(self.n_minus_1),
         };
@@ -609,6 +631,48 @@ impl<R: Real> BoucWenConsts<R> {
                 return z;
             }
         }
+    }
+
+    /// Z(z0, Δφ) in closed form for n = 2 and β = γ, the exact solution of
+    /// dz/dφ over Δφ at the sign of Δφ, in the same time whatever the
+    /// stroke rate (no steps in φ). With σ = sgn(Δφ), w = σ·z and
+    /// s = |Δφ|, z's equation is dw/ds = A − β·w² − γ·w·|w|:
+    /// - w < 0: dw/ds = A (β = γ), so w = w0 + A·s until w reaches 0 at
+    ///   s = −w0/A;
+    /// - w ≥ 0: the Riccati equation dw/ds = A − (β + γ)·w², whose flow is
+    ///   the Möbius map w = (w1 + z_b·T)/(1 + w1·T/z_b), T = tanh(k·s),
+    ///   k = √(A·(β + γ)), z_b = √(A/(β + γ)) (the tanh addition theorem
+    ///   on w = z_b·tanh(k·s + atanh(w1/z_b)); it holds for w1 > z_b too).
+    ///
+    /// T = n/d comes unquotiented from [`crate::tanh::tanh_fraction`], so
+    /// the update takes one division: w = (w1·d + z_b·n)/(d + (w1/z_b)·n).
+    /// A block whose every lane has k·s below the tanh's split skips the exp
+    /// branch (the same bits: those lanes take the rational branch anyway).
+    /// A lane with Δφ = 0 returns z0; NaN in z0 or Δφ gives NaN.
+    #[inline(always)]
+    fn advance_z_closed(&self, z0: R, dphi: R) -> R {
+        let zero = R::splat(0.0);
+        let neg = dphi.lt(zero);
+        let s = dphi.abs();
+        let w0 = R::select(neg, -z0, z0);
+        // The linear stretch's length to w = 0 (> 0 only where w0 < 0);
+        // selects, not max: the same bits at ±0 in every ISA.
+        let reach = -w0 * self.inv_a;
+        let linear = reach.ge(s);
+        let w1 = R::select(w0.lt(zero), zero, w0);
+        let s2 = s - R::select(reach.gt(zero), reach, zero);
+        let s2 = R::select(s2.lt(zero), zero, s2);
+        let x = self.k * s2;
+        let (n, d) = if crate::tanh::all_rational(x) {
+            crate::tanh::tanh_fraction::<R, false>(x)
+        } else {
+            crate::tanh::tanh_fraction::<R, true>(x)
+        };
+        let riccati = w1.mul_add(d, self.z_bound * n) / (w1 * self.inv_z_bound).mul_add(n, d);
+        let w = R::select(linear, self.a.mul_add(s, w0), riccati);
+        let z = R::select(neg, -w, w);
+        // Δφ = 0: z0; NaN (a run already lost) stays NaN.
+        R::select(dphi.eq(zero), z0, R::select(dphi.eq(dphi), z, dphi))
     }
 
     /// Spencer et al.'s equations (module documentation): force and
@@ -955,8 +1019,10 @@ mod tests {
     fn z_update_takes_the_ceiling_count_of_steps_in_phi_in_every_lane() {
         use crate::real::Lanes;
         let bw = BoucWen::spencer1997();
-        let power = BwPower::of(bw.n);
-        assert_eq!(power, BwPower::Two);
+        // The RK4-in-φ update (n = 2 with β ≠ γ; the preset's own class,
+        // β = γ, takes the closed form: the next test).
+        assert_eq!(BwPower::of(&bw), BwPower::TwoEqual);
+        let power = BwPower::Two;
         let lip_of = |z0: f64| bw.n * (bw.beta + bw.gamma) * z0.abs().max(bw.z_bound());
         let reference = |z0: f64, dphi: f64| -> f64 {
             let want = dphi.abs() * lip_of(z0);
@@ -1003,6 +1069,110 @@ mod tests {
                 let one = c1.advance_z(power, z0, dphi);
                 assert_eq!(one.to_bits(), want.to_bits(), "z0 {z0}, dphi {dphi}");
                 assert_eq!(got.lane(l).to_bits(), want.to_bits(), "lane {l}");
+            }
+        }
+    }
+
+    /// The closed-form update (n = 2, β = γ: the preset) against z's
+    /// equation integrated independently (RK4 in φ in 20,000 steps on
+    /// dz/dφ = A − β·|z|^n − γ·sgn(Δφ)·z·|z|^(n−1) with powf, as written in
+    /// the paper), from inside, at and beyond z's bound, both signs, with
+    /// and without a zero crossing, from one φ-step's worth of Δφ to a
+    /// thousand; it is more accurate than the RK4-in-φ update at its step
+    /// rule. Every lane's bits are its width-1 bits, in blocks of small
+    /// steps only (no exp) and mixed with large ones; Δφ = 0 returns z0
+    /// and NaN stays NaN.
+    #[test]
+    fn closed_form_z_update_is_exact_and_the_same_in_every_lane() {
+        use crate::real::Lanes;
+        let bw = BoucWen::spencer1997();
+        assert_eq!(BwPower::of(&bw), BwPower::TwoEqual);
+        let zb = bw.z_bound();
+        let reference = |z0: f64, dphi: f64| -> f64 {
+            let m = 20_000;
+            let h = dphi / m as f64;
+            let sg = dphi.signum();
+            let f = |z: f64| {
+                bw.a - bw.beta * z.abs().powf(bw.n) - bw.gamma * sg * z * z.abs().powf(bw.n - 1.0)
+            };
+            // z carried with a Kahan compensation (20,000 small increments).
+            let (mut z, mut c) = (z0, 0.0);
+            for _ in 0..m {
+                let k1 = f(z);
+                let k2 = f(z + 0.5 * h * k1);
+                let k3 = f(z + 0.5 * h * k2);
+                let k4 = f(z + h * k3);
+                let inc = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4) - c;
+                let t = z + inc;
+                c = (t - z) - inc;
+                z = t;
+            }
+            z
+        };
+        let c1 = BoucWenConsts::<f64>::gather(|_| &bw);
+        let c16 = BoucWenConsts::<Lanes<16>>::gather(|_| &bw);
+        let mut cases = Vec::new();
+        for z0 in [0.0, 0.3, -0.3, 0.999, -0.999, 1.0, -1.0, 1.2, -1.2] {
+            for d in [1e-9, 1e-7, 3e-6, 1e-5, 1.3e-5, 3e-5, 1e-4, 1e-3, 1e-2] {
+                cases.push((z0 * zb, d));
+                cases.push((z0 * zb, -d));
+            }
+        }
+        let (mut worst_closed, mut worst_rk4) = (0.0f64, 0.0f64);
+        for &(z0, dphi) in &cases {
+            let want = reference(z0, dphi);
+            let got = c1.advance_z(BwPower::TwoEqual, z0, dphi);
+            let rk4 = c1.advance_z(BwPower::Two, z0, dphi);
+            let err = (got - want).abs() / zb;
+            assert!(
+                err < 2e-14,
+                "z0 {z0}, dphi {dphi}: {got} vs {want} ({err:e})"
+            );
+            worst_closed = worst_closed.max(err);
+            worst_rk4 = worst_rk4.max((rk4 - want).abs() / zb);
+        }
+        eprintln!("closed form: worst |Δz|/z_b {worst_closed:e}; RK4 in φ: {worst_rk4:e}");
+        assert!(
+            worst_closed < worst_rk4 / 1e3,
+            "{worst_closed:e} vs {worst_rk4:e}"
+        );
+        // Lanes: blocks of small steps only (the rational branch alone),
+        // then the same lanes beside large steps (both branches).
+        let small: Vec<(f64, f64)> = cases
+            .iter()
+            .copied()
+            .filter(|c| c.1.abs() < 1.3e-5)
+            .collect();
+        for chunk in small.chunks(8) {
+            let mut only = chunk.to_vec();
+            while only.len() < 16 {
+                only.push((0.1 * zb, 2e-6));
+            }
+            let mut mixed = only.clone();
+            for i in 8..16 {
+                mixed[i] = (-0.5 * zb, 5e-4 * (i as f64 - 7.5));
+            }
+            for block in [only, mixed] {
+                let z0 = Lanes::<16>::from_fn(|l| block[l].0);
+                let dphi = Lanes::<16>::from_fn(|l| block[l].1);
+                let got = c16.advance_z(BwPower::TwoEqual, z0, dphi);
+                for (l, &(z0, dphi)) in block.iter().enumerate() {
+                    let one = c1.advance_z(BwPower::TwoEqual, z0, dphi);
+                    assert_eq!(
+                        got.lane(l).to_bits(),
+                        one.to_bits(),
+                        "lane {l}: {z0} {dphi}"
+                    );
+                }
+            }
+        }
+        let z0 = Lanes::<16>::from_fn(|l| [0.3 * zb, f64::NAN, 0.2 * zb][l % 3]);
+        let dphi = Lanes::<16>::from_fn(|l| [0.0, 1e-5, f64::NAN][l % 3]);
+        let got = c16.advance_z(BwPower::TwoEqual, z0, dphi);
+        for l in 0..16 {
+            match l % 3 {
+                0 => assert_eq!(got.lane(l), 0.3 * zb),
+                _ => assert!(got.lane(l).is_nan(), "lane {l}"),
             }
         }
     }

@@ -125,6 +125,42 @@ pub fn tanh<R: Real>(x: R) -> R {
     R::select(a.gt(R::splat(TINY)), th, x)
 }
 
+/// tanh(x) = n/d for x ≥ 0 as a fraction, not divided (for a caller that
+/// folds it into a division of its own: Bouc–Wen's closed-form z update,
+/// rust/damper.rs): the same two branches as [`tanh`], n = x·(Q(z) +
+/// z·P(z)) over d = Q(z) below [`SPLIT`] (z = x²), n = 1 − e over
+/// d = 1 + e at and above it (e = exp(−2x), x held at `SATURATE`; NaN gives
+/// the exp branch at `SATURATE`). `EXP = false` computes the rational branch
+/// only, for a block whose every lane is below [`SPLIT`] (the caller tests
+/// [`all_rational`]): the bits of those lanes are the same either way.
+#[cfg_attr(not(debug_assertions), inline(always))]
+#[cfg_attr(debug_assertions, inline(never))]
+pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
+    let one = R::splat(1.0);
+    let z = x * x;
+    let p = z
+        .mul_add(R::splat(P[0]), R::splat(P[1]))
+        .mul_add(z, R::splat(P[2]));
+    let q = (z + R::splat(Q[0]))
+        .mul_add(z, R::splat(Q[1]))
+        .mul_add(z, R::splat(Q[2]));
+    let n_r = x * z.mul_add(p, q);
+    if !EXP {
+        return (n_r, q);
+    }
+    let small = x.lt(R::splat(SPLIT));
+    let held = R::select(x.lt(R::splat(SATURATE)), x, R::splat(SATURATE));
+    let e = exp_nonpositive(held * R::splat(-2.0));
+    (R::select(small, n_r, one - e), R::select(small, q, one + e))
+}
+
+/// Every lane of `x` is below the rational branch's split (false for NaN):
+/// [`tanh_fraction`] needs no exp.
+#[inline(always)]
+pub fn all_rational<R: Real>(x: R) -> bool {
+    R::all(x.lt(R::splat(SPLIT)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
