@@ -46,7 +46,7 @@ def base(t: float) -> tuple[float, float]:
     return (0.0, 0.0)
 
 
-def rhs(t, s, volts):
+def rhs(t, s, volts, base=base, with_force=False):
     z1, v1, z2, v2, y, z, u = s
     z0, _ = base(t)
     x, xd = z2 - z1, v2 - v1
@@ -63,7 +63,8 @@ def rhs(t, s, volts):
     fd = c1 * yd + BW["k1"] * x
     f1 = C1 * (z1 - z0)
     f2 = C2 * x + fd
-    return [v1, (f2 - f1) / M1, v2, -f2 / M2, yd, zd, -BW["eta"] * (u - volts)]
+    d = [v1, (f2 - f1) / M1, v2, -f2 / M2, yd, zd, -BW["eta"] * (u - volts)]
+    return (d, fd) if with_force else d
 
 
 def reference(volts: float) -> dict[str, float]:
@@ -132,5 +133,98 @@ def test_bump_case_runs_and_matches_dop853(volts):
         print(f"{volts} V {name}: {got[name]:.6g} vs {want[name]:.6g} ({err:.2e})")
         # Issue 12 asks for 0.5 %. Measured: 2.1e-8 / 7.5e-8 (0 V), 7.4e-8 /
         # 3.0e-8 (2 V); the old RK4-on-z scheme, at damper.v_ref = 4, was 7e-4
-        # off on a2_rms (the issue's 1.413 against 1.414).
+        # off on a2_rms (the issue's 1.413 against 1.414). With z's update in
+        # closed form (issue 9): 1.9e-8 / 6.5e-8 (0 V), 7.6e-8 / 1.9e-8 (2 V).
         assert err < 7.5e-7, (name, got[name], want[name])
+
+
+# --- Fast strokes (issue 9) ---------------------------------------------------
+# Bouc–Wen at fast strokes (0.5–0.9 m/s: several of the old update's steps in
+# φ per stage), against the same equations by DOP853: a harmonic base motion
+# of 12 mm at 9 Hz (base velocity 0.68 m/s), bilateral, at dt = 5e-5 s, the
+# core's damper force, m2's position and acceleration at every step against
+# the reference at rtol = 1e-11. The check that the closed-form z update
+# (rust/damper.rs: the spencer1997 class, n = 2 and β = γ) is at least as
+# accurate as the RK4-in-φ update it replaced, measured on each.
+
+AMP, FREQ = 12e-3, 9.0
+T_FAST = 0.4
+
+
+def harmonic(t: float) -> tuple[float, float]:
+    w = 2.0 * math.pi * FREQ
+    return AMP * math.sin(w * t), AMP * w * math.cos(w * t)
+
+
+def fast_reference(volts: float, t: np.ndarray) -> dict[str, np.ndarray]:
+    sol = solve_ivp(
+        lambda t, s: rhs(t, s, volts, harmonic),
+        (0.0, T_FAST),
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, volts],
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-14,
+        dense_output=True,
+    )
+    assert sol.success, sol.message
+    ys = sol.sol(t)
+    f, a2 = [], []
+    for k, tk in enumerate(t):
+        d, fd = rhs(tk, ys[:, k], volts, harmonic, with_force=True)
+        f.append(fd)
+        a2.append(d[3])
+    return {"damper_force": np.array(f), "z2": ys[2], "a2": np.array(a2)}
+
+
+def fast_core(volts: float) -> dict[str, np.ndarray]:
+    opts = {
+        "disturbance.kind": "harmonic",
+        "damper.model": "bouc-wen",
+        "plant.contact": "bilateral",
+        "controller.law": "passive",
+    }
+    params = {
+        "run.t_end": T_FAST,
+        "run.dt": DT,
+        "plant.m1": M1,
+        "plant.m2": M2,
+        "plant.c1": C1,
+        "plant.c2": C2,
+        "plant.beta1": 0.0,
+        "disturbance.amplitude": AMP,
+        "disturbance.freq_hz": FREQ,
+        "controller.command": volts,
+    }
+    metrics, trace = _core.simulate(opts, params, 0, 1)
+    assert metrics["status"] == "ok"
+    return {k: np.asarray(v) for k, v in trace.items()}
+
+
+#: max |core − reference| / max |reference| per signal, measured with the
+#: RK4-in-φ update (main at 7b985f7) and with the closed form (2026-12-24):
+#: 0 V: damper_force 2.037e-5 / 2.037e-5, z2 2.215e-6 / 2.195e-6, a2
+#: 1.977e-5 / 1.977e-5; 2 V: 1.230e-4 / 1.230e-4, 4.480e-7 / 4.482e-7,
+#: 1.212e-4 / 1.212e-4. Both are dominated by the time integration (RK4 at
+#: dt on y and the plant; the net Δφ of a stage where the stroke reverses),
+#: not by z's update (rust/damper.rs's unit test: the closed form within
+#: 1.5e-15·z_b of z's equation, the RK4-in-φ update 1.2e-3·z_b). The bounds
+#: are the RK4-in-φ figures plus 1 %: the closed form must not be less
+#: accurate than the update it replaced.
+BOUND = {
+    0.0: {"damper_force": 2.06e-5, "z2": 2.24e-6, "a2": 2.0e-5},
+    2.0: {"damper_force": 1.243e-4, "z2": 4.53e-7, "a2": 1.225e-4},
+}
+
+
+@pytest.mark.parametrize("volts", [0.0, 2.0])
+def test_fast_strokes_match_dop853(volts):
+    got = fast_core(volts)
+    t = got["t"]
+    assert np.allclose(got["z0"], AMP * np.sin(2.0 * math.pi * FREQ * t), rtol=0, atol=1e-15)
+    rate = np.abs(np.diff(got["z2"] - got["z1"])) / DT
+    assert rate.max() > 0.3, rate.max()  # fast enough for several steps in φ
+    want = fast_reference(volts, t)
+    for name, bound in BOUND[volts].items():
+        err = np.max(np.abs(got[name] - want[name])) / np.max(np.abs(want[name]))
+        print(f"{volts} V {name}: max rel. error {err:.3e}, stroke rate up to {rate.max():.2f} m/s")
+        assert err < bound, (name, err)
