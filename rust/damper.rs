@@ -820,7 +820,9 @@ impl<R: Real> DamperConsts<R> {
     /// rust/model_laws.rs), inside [cmd_min, cmd_max]: at stroke `s2`, rate
     /// `r2` and, for Bouc–Wen, its states `bw` = [y, z, u].
     /// - Bingham: the closed form i = ((f_d − (c0 + β2)·ṡ)/tanh(ṡ/v_eps) − fy0)/fy_gain
-    ///   (the lowest current where tanh = 0: no current moves the force).
+    ///   (the lowest current where tanh = 0: no current moves the force),
+    ///   with tanh = n/d as the fraction of rust/tanh.rs's two branches, so
+    ///   the quotient by tanh is one division, (f_d − (c0 + β2)·ṡ)·d/n.
     /// - Bouc–Wen: α, c0 and c1 are linear in u, so F(u) = f_d is the
     ///   quadratic c1(u)·(α(u)·z + c0(u)·ẋ + k0·(x − y)) = g·(c0(u) + c1(u)),
     ///   g = f_d − k1·x − β2·ẋ; its root in [0, v_max] (else the end whose
@@ -834,11 +836,14 @@ impl<R: Real> DamperConsts<R> {
         match self.kind {
             DamperKind::Viscous => f_d / r2,
             DamperKind::Bingham => {
-                // The forward model's tanh, bit for bit.
-                let t = (r2 * self.inv_v_eps).tanh();
-                // Multiplies by 1/t (shared by a law's two calls) and 1/fy_gain.
-                let inv_t = R::splat(1.0) / t;
-                let i = (f_d - self.c0_beta2 * r2).mul_add(inv_t, -self.fy0) * self.inv_fy_gain;
+                // tanh(x) = ±n/d (odd: the fraction at |x|, the sign on the
+                // numerator), so dividing by tanh is multiplying by d and
+                // dividing by n: one division, not tanh's and 1/tanh's.
+                let x = r2 * self.inv_v_eps;
+                let (n, d) = crate::tanh::tanh_fraction::<R, true>(x.abs());
+                let g = f_d - self.c0_beta2 * r2;
+                let g = R::select(x.lt(R::splat(0.0)), -g, g);
+                let i = ((g * d) / n - self.fy0) * self.inv_fy_gain;
                 R::select(i.is_finite(), i, lo).clamp_to(lo, hi)
             }
             DamperKind::BoucWen(_) => {

@@ -126,8 +126,8 @@ pub fn tanh<R: Real>(x: R) -> R {
 }
 
 /// tanh(x) = n/d for x ≥ 0 as a fraction, not divided (for a caller that
-/// folds it into a division of its own: Bouc–Wen's closed-form z update,
-/// rust/damper.rs): the same two branches as [`tanh`], n = x·(Q(z) +
+/// folds it into a division of its own: Bouc–Wen's closed-form z update and
+/// the Bingham inverse, rust/damper.rs): the same two branches as [`tanh`], n = x·(Q(z) +
 /// z·P(z)) over d = Q(z) below [`SPLIT`] (z = x²), n = 1 − e over
 /// d = 1 + e at and above it (e = exp(−2x), x held at `SATURATE`; NaN gives
 /// the exp branch at `SATURATE`). `EXP = false` computes the rational branch
