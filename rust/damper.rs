@@ -712,6 +712,9 @@ pub struct DamperConsts<R: Real> {
     /// Bouc–Wen and its parallel viscous part.
     bw: Option<BoucWenConsts<R>>,
     beta2: R,
+    /// Bouc–Wen's c1/(c0 + c1) at u = 0 and at u = cmd_max (the inverse).
+    bw_share_lo: R,
+    bw_share_hi: R,
 }
 
 impl<R: Real> DamperConsts<R> {
@@ -725,6 +728,14 @@ impl<R: Real> DamperConsts<R> {
                 v_eps,
             } => [c0 + damper(l).beta2, fy0, fy_gain, v_eps],
             _ => [0.0, 0.0, 0.0, 1.0],
+        };
+        // Bouc–Wen's c1(u)/(c0(u) + c1(u)), the force's share of ẏ's numerator.
+        let share = |l: usize, u: f64| match &damper(l).model {
+            DamperModel::BoucWen(bw) => {
+                let (c1, c0) = (bw.c1b.mul_add(u, bw.c1a), bw.c0b.mul_add(u, bw.c0a));
+                c1 / (c0 + c1)
+            }
+            _ => 0.0,
         };
         let bw = match kind {
             DamperKind::BoucWen(_) => Some(BoucWenConsts::gather(|l| match &damper(l).model {
@@ -746,6 +757,8 @@ impl<R: Real> DamperConsts<R> {
             inv_fy_gain: R::from_fn(|l| 1.0 / bingham(l)[2]),
             bw,
             beta2: R::from_fn(|l| damper(l).beta2),
+            bw_share_lo: R::from_fn(|l| share(l, 0.0)),
+            bw_share_hi: R::from_fn(|l| share(l, damper(l).cmd_max)),
         }
     }
 
@@ -857,17 +870,15 @@ impl<R: Real> DamperConsts<R> {
                 let qb = c.c1a * q0 + c.c1b * p0 - g * (c.c0b + c.c1b);
                 let qc = c.c1a * p0 - g * (c.c0a + c.c1a);
                 let zero = R::splat(0.0);
-                let sq = (qb * qb - R::splat(4.0) * qa * qc)
-                    .max(zero)
-                    .powf(R::splat(0.5));
+                let sq = (qb * qb - R::splat(4.0) * qa * qc).max(zero).sqrt();
                 let q = R::splat(-0.5) * (qb + R::select(qb.ge(zero), sq, -sq));
                 let (r1, r2_) = (q / qa, qc / q);
                 // Written out, no closures: a closure is compiled outside the
                 // lanes' target features (its intrinsics would not inline).
-                let (c1_lo, c0_lo) = (c.c1a, c.c0a);
-                let f_lo = c1_lo * p0 / (c0_lo + c1_lo) + base;
-                let (c1_hi, c0_hi) = (c.c1b.mul_add(hi, c.c1a), c.c0b.mul_add(hi, c.c0a));
-                let f_hi = c1_hi * (q0.mul_add(hi, p0)) / (c0_hi + c1_hi) + base;
+                // The ends' forces: c1/(c0 + c1) at 0 and at cmd_max are
+                // constants (multiplies, not divisions).
+                let f_lo = p0.mul_add(self.bw_share_lo, base);
+                let f_hi = q0.mul_add(hi, p0).mul_add(self.bw_share_hi, base);
                 let nearer_low = (f_lo - f_d).abs().le((f_hi - f_d).abs());
                 let end = R::select(nearer_low, zero, hi);
                 let in1 = r1.ge(zero) & r1.le(hi);

@@ -45,6 +45,9 @@ pub trait Real:
     /// self·a + b with one rounding.
     fn mul_add(self, a: Self, b: Self) -> Self;
     fn abs(self) -> Self;
+    /// The correctly rounded square root, lane by lane (IEEE: the same bits
+    /// in every ISA).
+    fn sqrt(self) -> Self;
     /// `f64::max` lane by lane (a NaN operand yields the other).
     fn max(self, o: Self) -> Self;
     /// A running maximum's update: `sample` if `sample > self`, else `self`
@@ -107,6 +110,10 @@ impl Real for f64 {
     #[inline(always)]
     fn abs(self) -> Self {
         f64::abs(self)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
     }
     #[inline(always)]
     fn max(self, o: Self) -> Self {
@@ -340,6 +347,10 @@ impl<const W: usize> Real for Lanes<W> {
     #[inline(always)]
     fn abs(self) -> Self {
         lanewise_map!(self, l, self.0[l].abs())
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        lanewise_map!(self, l, self.0[l].sqrt())
     }
     #[inline(always)]
     fn max(self, o: Self) -> Self {

@@ -182,6 +182,11 @@ impl Real for F64x16 {
         unsafe { F64x16([_mm512_abs_pd(self.0[0]), _mm512_abs_pd(self.0[1])]) }
     }
     #[inline(always)]
+    fn sqrt(self) -> Self {
+        // SAFETY: AVX-512F code only.
+        unsafe { F64x16([_mm512_sqrt_pd(self.0[0]), _mm512_sqrt_pd(self.0[1])]) }
+    }
+    #[inline(always)]
     fn max(self, o: Self) -> Self {
         // maxpd(a, b) gives b when either is NaN; f64::max gives a when b is.
         let m = z2!(self, o, _mm512_max_pd);
@@ -443,6 +448,11 @@ impl Real for F64x8 {
             let m = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
             F64x8([_mm256_and_pd(self.0[0], m), _mm256_and_pd(self.0[1], m)])
         }
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        // SAFETY: AVX2 code only.
+        unsafe { F64x8([_mm256_sqrt_pd(self.0[0]), _mm256_sqrt_pd(self.0[1])]) }
     }
     #[inline(always)]
     fn max(self, o: Self) -> Self {
