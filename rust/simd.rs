@@ -632,18 +632,26 @@ mod tests {
     }
 
     #[target_feature(enable = "avx512f,fma")]
-    unsafe fn tanh_avx512(x: [f64; 16], k: [f64; 16]) -> ([f64; 16], [f64; 16]) {
+    unsafe fn tanh_avx512(x: [f64; 16], k: [f64; 16]) -> ([f64; 16], [f64; 16], [f64; 16]) {
         let (x, k) = (F64x16::from_array(x), F64x16::from_array(k));
-        (x.tanh().to_array(), x.mul_pow2(k).to_array())
+        (
+            x.tanh().to_array(),
+            x.mul_pow2(k).to_array(),
+            x.sqrt().to_array(),
+        )
     }
 
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn tanh_avx2(x: [f64; 8], k: [f64; 8]) -> ([f64; 8], [f64; 8]) {
+    unsafe fn tanh_avx2(x: [f64; 8], k: [f64; 8]) -> ([f64; 8], [f64; 8], [f64; 8]) {
         let (x, k) = (F64x8::from_array(x), F64x8::from_array(k));
-        (x.tanh().to_array(), x.mul_pow2(k).to_array())
+        (
+            x.tanh().to_array(),
+            x.mul_pow2(k).to_array(),
+            x.sqrt().to_array(),
+        )
     }
 
-    /// tanh and mul_pow2 of both AVX variants give the width-1 bits.
+    /// tanh, mul_pow2 and sqrt of both AVX variants give the width-1 bits.
     #[test]
     fn tanh_of_every_avx_variant_is_the_width_1_tanh() {
         let xs = inputs();
@@ -654,6 +662,7 @@ mod tests {
             let x: [f64; 16] = std::array::from_fn(|l| chunk[l % chunk.len()]);
             let k: [f64; 16] = std::array::from_fn(|l| k_of(c * 16 + l));
             let want_t = x.map(Real::tanh);
+            let want_s = x.map(f64::sqrt);
             let want_p: [f64; 16] = std::array::from_fn(|l| Real::mul_pow2(x[l], k[l]));
             let same = |got: &[f64], want: &[f64], off: usize| {
                 for l in 0..got.len() {
@@ -664,8 +673,9 @@ mod tests {
             };
             if avx512 {
                 // SAFETY: the CPU has AVX-512F and FMA (checked above).
-                let (t, p) = unsafe { tanh_avx512(x, k) };
+                let (t, p, r) = unsafe { tanh_avx512(x, k) };
                 same(&t, &want_t, 0);
+                same(&r, &want_s, 0);
                 // mul_pow2 is exact only for normal products.
                 for l in 0..16 {
                     if want_p[l].is_normal() {
@@ -680,8 +690,9 @@ mod tests {
                         std::array::from_fn(|l| k[8 * h + l]),
                     );
                     // SAFETY: the CPU has AVX2 and FMA (checked above).
-                    let (t, p) = unsafe { tanh_avx2(x8, k8) };
+                    let (t, p, r) = unsafe { tanh_avx2(x8, k8) };
                     same(&t, &want_t[8 * h..8 * h + 8], 8 * h);
+                    same(&r, &want_s[8 * h..8 * h + 8], 8 * h);
                     for l in 0..8 {
                         if want_p[8 * h + l].is_normal() {
                             same(&p[l..=l], &want_p[8 * h + l..=8 * h + l], 8 * h + l);
