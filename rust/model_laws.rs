@@ -270,14 +270,18 @@ impl<R: Real> ModelConsts<R> {
             self.k[2].mul_add(state[2], self.k[1].mul_add(state[1], self.k[0] * state[0])),
         );
         let f_opt = -kx;
-        let u = [m.f, m.a2 + noise, stroke + noise2];
-        for i in 0..4 {
-            let (g, p) = (&self.gamma[3 * i..3 * i + 3], &self.phi[4 * i..4 * i + 4]);
-            let acc = g[2].mul_add(u[2], g[1].mul_add(u[1], g[0] * u[0]));
-            st.xhat[i] = p[3].mul_add(
-                xh[3],
-                p[2].mul_add(xh[2], p[1].mul_add(xh[1], p[0].mul_add(xh[0], acc))),
-            );
+        // (Skipped in a block with no lqg lane: the estimate is read only
+        // where lqg selects it, so no lane's bits change.)
+        if !R::all(!self.lqg) {
+            let u = [m.f, m.a2 + noise, stroke + noise2];
+            for i in 0..4 {
+                let (g, p) = (&self.gamma[3 * i..3 * i + 3], &self.phi[4 * i..4 * i + 4]);
+                let acc = g[2].mul_add(u[2], g[1].mul_add(u[1], g[0] * u[0]));
+                st.xhat[i] = p[3].mul_add(
+                    xh[3],
+                    p[2].mul_add(xh[2], p[1].mul_add(xh[1], p[0].mul_add(xh[0], acc))),
+                );
+            }
         }
         // Modulated friction: hold s where ṡ crossed (or touched) zero.
         let crossed = (ds * st.last_rate).le(zero);
