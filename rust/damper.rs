@@ -206,6 +206,13 @@ impl BoucWen {
         Ok(bw)
     }
 
+    /// c1(u)/(c0(u) + c1(u)) at the filtered voltage u: the force's share of
+    /// ẏ's numerator.
+    pub fn share(&self, u: f64) -> f64 {
+        let (c1, c0) = (self.c1b.mul_add(u, self.c1a), self.c0b.mul_add(u, self.c0a));
+        c1 / (c0 + c1)
+    }
+
     /// The invariant bound of the hysteretic variable: |z| ≤ (A/(β+γ))^(1/n)
     /// (for γ ≥ 0, β + γ > 0 and |z(0)| within it).
     pub fn z_bound(&self) -> f64 {
@@ -513,6 +520,10 @@ pub struct BoucWenConsts<R: Real> {
     inv_a: R,
     inv_z_bound: R,
     k: R,
+    /// c1/(c0 + c1) at u = 0 and at u = cmd_max (the inverse's ends;
+    /// `share_hi` set by [`DamperConsts::gather`], which knows cmd_max).
+    share_lo: R,
+    share_hi: R,
 }
 
 impl<R: Real> BoucWenConsts<R> {
@@ -538,6 +549,8 @@ impl<R: Real> BoucWenConsts<R> {
             inv_a: R::from_fn(|l| 1.0 / bw(l).a),
             inv_z_bound: R::from_fn(|l| 1.0 / bw(l).z_bound()),
             k: R::from_fn(|l| (bw(l).a * (bw(l).beta + bw(l).gamma)).sqrt()),
+            share_lo: R::from_fn(|l| bw(l).share(0.0)),
+            share_hi: R::from_fn(|l| bw(l).share(bw(l).v_max)),
         }
     }
 
@@ -712,9 +725,6 @@ pub struct DamperConsts<R: Real> {
     /// Bouc–Wen and its parallel viscous part.
     bw: Option<BoucWenConsts<R>>,
     beta2: R,
-    /// Bouc–Wen's c1/(c0 + c1) at u = 0 and at u = cmd_max (the inverse).
-    bw_share_lo: R,
-    bw_share_hi: R,
 }
 
 impl<R: Real> DamperConsts<R> {
@@ -729,19 +739,18 @@ impl<R: Real> DamperConsts<R> {
             } => [c0 + damper(l).beta2, fy0, fy_gain, v_eps],
             _ => [0.0, 0.0, 0.0, 1.0],
         };
-        // Bouc–Wen's c1(u)/(c0(u) + c1(u)), the force's share of ẏ's numerator.
-        let share = |l: usize, u: f64| match &damper(l).model {
-            DamperModel::BoucWen(bw) => {
-                let (c1, c0) = (bw.c1b.mul_add(u, bw.c1a), bw.c0b.mul_add(u, bw.c0a));
-                c1 / (c0 + c1)
-            }
-            _ => 0.0,
-        };
         let bw = match kind {
-            DamperKind::BoucWen(_) => Some(BoucWenConsts::gather(|l| match &damper(l).model {
-                DamperModel::BoucWen(bw) => bw,
-                _ => unreachable!("a lane block holds one damper model"),
-            })),
+            DamperKind::BoucWen(_) => {
+                let mut c = BoucWenConsts::gather(|l| match &damper(l).model {
+                    DamperModel::BoucWen(bw) => bw,
+                    _ => unreachable!("a lane block holds one damper model"),
+                });
+                c.share_hi = R::from_fn(|l| match &damper(l).model {
+                    DamperModel::BoucWen(bw) => bw.share(damper(l).cmd_max),
+                    _ => unreachable!("a lane block holds one damper model"),
+                });
+                Some(c)
+            }
             _ => None,
         };
         DamperConsts {
@@ -757,8 +766,6 @@ impl<R: Real> DamperConsts<R> {
             inv_fy_gain: R::from_fn(|l| 1.0 / bingham(l)[2]),
             bw,
             beta2: R::from_fn(|l| damper(l).beta2),
-            bw_share_lo: R::from_fn(|l| share(l, 0.0)),
-            bw_share_hi: R::from_fn(|l| share(l, damper(l).cmd_max)),
         }
     }
 
@@ -877,8 +884,8 @@ impl<R: Real> DamperConsts<R> {
                 // lanes' target features (its intrinsics would not inline).
                 // The ends' forces: c1/(c0 + c1) at 0 and at cmd_max are
                 // constants (multiplies, not divisions).
-                let f_lo = p0.mul_add(self.bw_share_lo, base);
-                let f_hi = q0.mul_add(hi, p0).mul_add(self.bw_share_hi, base);
+                let f_lo = p0.mul_add(c.share_lo, base);
+                let f_hi = q0.mul_add(hi, p0).mul_add(c.share_hi, base);
                 let nearer_low = (f_lo - f_d).abs().le((f_hi - f_d).abs());
                 let end = R::select(nearer_low, zero, hi);
                 let in1 = r1.ge(zero) & r1.le(hi);
