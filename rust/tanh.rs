@@ -103,6 +103,15 @@ pub fn tanh<R: Real>(x: R) -> R {
     let zero = R::splat(0.0);
     let a = x.abs();
     let small = a.lt(R::splat(SPLIT));
+    if R::all(!small) {
+        // No lane on the rational branch (a Bingham damper's stroke rates
+        // mostly well beyond v_eps): the exp branch alone, the same bits.
+        let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
+        let e = exp_nonpositive(held * R::splat(-2.0));
+        let th = (-one).mul_add((e + e) / (e + one), one);
+        let th = R::select(!x.lt(zero), th, -th);
+        return R::select(a.gt(R::splat(TINY)), th, x);
+    }
     // The rational branch's correction x·z·P(z) / Q(z).
     let z = x * x;
     let p = z
@@ -137,6 +146,13 @@ pub fn tanh<R: Real>(x: R) -> R {
 #[cfg_attr(debug_assertions, inline(never))]
 pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
     let one = R::splat(1.0);
+    let small = x.lt(R::splat(SPLIT));
+    let held = R::select(x.lt(R::splat(SATURATE)), x, R::splat(SATURATE));
+    if EXP && R::all(!small) {
+        // No lane on the rational branch: the exp branch alone, the same bits.
+        let e = exp_nonpositive(held * R::splat(-2.0));
+        return (one - e, one + e);
+    }
     let z = x * x;
     let p = z
         .mul_add(R::splat(P[0]), R::splat(P[1]))
@@ -148,8 +164,6 @@ pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
     if !EXP {
         return (n_r, q);
     }
-    let small = x.lt(R::splat(SPLIT));
-    let held = R::select(x.lt(R::splat(SATURATE)), x, R::splat(SATURATE));
     let e = exp_nonpositive(held * R::splat(-2.0));
     (R::select(small, n_r, one - e), R::select(small, q, one + e))
 }
