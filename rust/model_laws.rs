@@ -265,11 +265,16 @@ impl<R: Real> ModelConsts<R> {
         for i in 0..4 {
             state[i] = R::select(self.lqg, xh[i], x[i]);
         }
-        let kx = self.k[3].mul_add(
-            state[3],
-            self.k[2].mul_add(state[2], self.k[1].mul_add(state[1], self.k[0] * state[0])),
-        );
-        let f_opt = -kx;
+        // (−K·x only in a block with a clipped-optimal lane, −xᵀPB only with
+        // a Lyapunov lane: elsewhere the final selects drop them.)
+        let f_opt = if R::all(!self.optimal) {
+            zero
+        } else {
+            -self.k[3].mul_add(
+                state[3],
+                self.k[2].mul_add(state[2], self.k[1].mul_add(state[1], self.k[0] * state[0])),
+            )
+        };
         // (Skipped in a block with no lqg lane: the estimate is read only
         // where lqg selects it, so no lane's bits change.)
         if !R::all(!self.lqg) {
@@ -303,11 +308,15 @@ impl<R: Real> ModelConsts<R> {
                 m.f,
             )
         };
-        let xpb = self.pb[3].mul_add(
-            x[3],
-            self.pb[2].mul_add(x[2], self.pb[1].mul_add(x[1], self.pb[0] * x[0])),
-        );
-        let lyapunov = R::select((-xpb * lyap_force).gt(zero), r.hi, r.off);
+        let lyapunov = if R::all(!self.lyapunov) {
+            zero
+        } else {
+            let xpb = self.pb[3].mul_add(
+                x[3],
+                self.pb[2].mul_add(x[2], self.pb[1].mul_add(x[1], self.pb[0] * x[0])),
+            );
+            R::select((-xpb * lyap_force).gt(zero), r.hi, r.off)
+        };
         // Force tracking: the desired force through the damper's inverse.
         // (Skipped when no lane of the block tracks: the selects would drop
         // it; and each inverse when no lane of the block is of its law.)
