@@ -65,6 +65,18 @@ const EXP_TAYLOR: [f64; 14] = [
     1.0 / 6227020800.0,
 ];
 
+/// Cephes' P(z) and Q(z) (Horner, the FMAs of both tanh forms).
+#[inline(always)]
+fn cephes_pq<R: Real>(z: R) -> (R, R) {
+    let p = z
+        .mul_add(R::splat(P[0]), R::splat(P[1]))
+        .mul_add(z, R::splat(P[2]));
+    let q = (z + R::splat(Q[0]))
+        .mul_add(z, R::splat(Q[1]))
+        .mul_add(z, R::splat(Q[2]));
+    (p, q)
+}
+
 /// exp(y) for y in [−2·SATURATE, 0], to about 1 ulp.
 #[inline(always)]
 fn exp_nonpositive<R: Real>(y: R) -> R {
@@ -114,12 +126,7 @@ pub fn tanh<R: Real>(x: R) -> R {
     }
     // The rational branch's correction x·z·P(z) / Q(z).
     let z = x * x;
-    let p = z
-        .mul_add(R::splat(P[0]), R::splat(P[1]))
-        .mul_add(z, R::splat(P[2]));
-    let q = (z + R::splat(Q[0]))
-        .mul_add(z, R::splat(Q[1]))
-        .mul_add(z, R::splat(Q[2]));
+    let (p, q) = cephes_pq(z);
     // The exp branch's 2e/(1 + e), e = exp(−2|x|) (NaN becomes SATURATE
     // here; the last select returns it). One division for both branches.
     let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
@@ -154,12 +161,7 @@ pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
         return (one - e, one + e);
     }
     let z = x * x;
-    let p = z
-        .mul_add(R::splat(P[0]), R::splat(P[1]))
-        .mul_add(z, R::splat(P[2]));
-    let q = (z + R::splat(Q[0]))
-        .mul_add(z, R::splat(Q[1]))
-        .mul_add(z, R::splat(Q[2]));
+    let (p, q) = cephes_pq(z);
     let n_r = x * z.mul_add(p, q);
     if !EXP {
         return (n_r, q);
