@@ -54,13 +54,23 @@ pub fn build_scenarios(
     Ok(out)
 }
 
+/// The order a chunk's scenarios run in: by block key (rust/lanes.rs), then
+/// seed (so a lane block's scenarios share replicates, hence tables), then
+/// index. Lane blocks are runs of this order.
+pub fn lane_order(scenarios: &[Scenario], seeds: &[u64]) -> Vec<usize> {
+    let mut ids: Vec<usize> = (0..scenarios.len()).collect();
+    ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
+    ids
+}
+
 /// Runs the lane block of `scenarios[ids]`, storing its results.
 fn run_listed(scenarios: &[Scenario], ids: &[usize], results: &mut [Option<SimResult>]) {
     let block: Vec<&Scenario> = ids.iter().map(|&i| &scenarios[i]).collect();
     let first = block[0];
     // Whole-run tables from the process-wide cache: one when the block
-    // shares a realisation, else one per lane (harmonics of one frequency
-    // share a unit phasor instead).
+    // shares a realisation, else one per lane, which the kernel copies into
+    // rows of lanes block by block (harmonics of one frequency share a unit
+    // phasor instead).
     let shared = block.iter().all(|s| s.disturbance == first.disturbance);
     let tables: Option<Vec<Arc<BaseTable>>> = if shared {
         table_for(first).map(|t| vec![t])
@@ -91,8 +101,11 @@ pub fn run_batch_with(
             *r = Some(s.run(0));
         }
     }
-    let mut lane_ids: Vec<usize> = if fast { (0..n).collect() } else { Vec::new() };
-    lane_ids.sort_by_key(|&i| (block_key(&scenarios[i]), seeds[i], i));
+    let lane_ids: Vec<usize> = if fast {
+        lane_order(&scenarios, seeds)
+    } else {
+        Vec::new()
+    };
     let lanes = block_lanes();
     // The lane blocks: runs of up to `lanes` scenarios that may run together.
     let mut blocks: Vec<(usize, usize)> = Vec::new();
@@ -271,6 +284,44 @@ mod tests {
         crate::lanes::set_isa_cap(u8::MAX);
         // Different phases really do give different responses.
         assert_ne!(slow.metrics[0][0], slow.metrics[0][5]);
+    }
+
+    #[test]
+    fn blocks_of_per_lane_tables_equal_the_scalar_path_bit_for_bit() {
+        // Every scenario its own replicate (the 300-replicate cases of a
+        // study): each lane reads its own table, copied lane-major block by
+        // block; 37 scenarios leave a part-empty last block; the gains vary
+        // lane by lane, and the second case has lag and a delay line.
+        let n = 37;
+        let seeds: Vec<u64> = (0..n as u64).map(|i| 1000 + 7 * i).collect();
+        let kp: Vec<f64> = (0..n).map(|i| 1e5 * (i % 3) as f64).collect();
+        for p in [
+            reference()
+                .with_opt("disturbance.kind", "uniform-random")
+                .with("disturbance.amplitude", 1e-3)
+                .with("disturbance.sample_hz", 30.0),
+            reference()
+                .with_opt("disturbance.kind", "band-limited-noise")
+                .with("disturbance.rms", 3e-4)
+                .with("disturbance.f_lo", 0.5)
+                .with("disturbance.f_hi", 40.0)
+                .with_opt("controller.law", "pid")
+                .with("controller.ki", -1e6)
+                .with("damper.tau", 0.01)
+                .with("controller.delay", 1e-3),
+        ] {
+            let p = p.with("run.t_end", 0.25).with("run.dt", 2e-4);
+            let c: Vec<(&str, &[f64])> = vec![("controller.kp", &kp)];
+            let slow = run_batch_with(&p, &c, &seeds, false).unwrap();
+            for isa in [0, 1, 2] {
+                crate::lanes::set_isa_cap(isa);
+                let fast = run_batch_with(&p, &c, &seeds, true).unwrap();
+                assert_eq!(bits(&fast), bits(&slow), "isa level {isa}");
+            }
+            crate::lanes::set_isa_cap(u8::MAX);
+            // The replicates really differ.
+            assert_ne!(slow.metrics[1][0], slow.metrics[1][1]);
+        }
     }
 
     #[test]

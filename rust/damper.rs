@@ -38,7 +38,11 @@
 //! is not an RK4 state: every RK4 stage takes it from z at the sub-step's
 //! start, φ₀, and the stage's φ, z = Z(z(φ₀), φ − φ₀), the solution of dz/dφ
 //! over the stage's Δφ (z's ODE at the sign of Δφ), and after the sub-step z
-//! and φ₀ move on to its end ([`DamperConsts::end_substep`]). Z is integrated
+//! and φ₀ move on to its end ([`DamperConsts::end_substep`]). For n = 2 with
+//! β = γ (the published parameters) Z is the exact solution in closed form
+//! (a linear stretch, then a Riccati equation's tanh flow: one division,
+//! the same cost at any stroke rate; [`BoucWenConsts::advance_z`]).
+//! Otherwise Z is integrated
 //! in φ by RK4 in as many steps as |Δφ| needs, each with h_φ·L ≤ 1 for L =
 //! n·(β+γ)·max(|z|, z_b)^(n−1), the Lipschitz bound of dz/dφ: at rest one
 //! step, in a fast stroke as many as its Δφ asks for, so the update is stable
@@ -202,6 +206,13 @@ impl BoucWen {
         Ok(bw)
     }
 
+    /// c1(u)/(c0(u) + c1(u)) at the filtered voltage u: the force's share of
+    /// ẏ's numerator.
+    pub fn share(&self, u: f64) -> f64 {
+        let (c1, c0) = (self.c1b.mul_add(u, self.c1a), self.c0b.mul_add(u, self.c0a));
+        c1 / (c0 + c1)
+    }
+
     /// The invariant bound of the hysteretic variable: |z| ≤ (A/(β+γ))^(1/n)
     /// (for γ ≥ 0, β + γ > 0 and |z(0)| within it).
     pub fn z_bound(&self) -> f64 {
@@ -221,7 +232,7 @@ impl BoucWen {
         u: f64,
         v: f64,
     ) -> (f64, f64, f64, f64, f64) {
-        BoucWenConsts::<f64>::gather(|_| self).eval(BwPower::of(self.n), x, xd, y, z, u, v)
+        BoucWenConsts::<f64>::gather(|_| self).eval(BwPower::of(self), x, xd, y, z, u, v)
     }
 }
 
@@ -438,20 +449,27 @@ impl Damper {
     }
 }
 
-/// How Bouc–Wen's z·|z|^(n−1) and |z|^n are formed: n = 2 (the published
-/// value) and n = 1 without powf. Uniform over a lane block.
+/// How Bouc–Wen's z·|z|^(n−1) and |z|^n are formed — n = 2 (the published
+/// value) and n = 1 without powf — and how z is advanced in φ: in closed
+/// form for n = 2 with β = γ (the published values, `TwoEqual`:
+/// [`BoucWenConsts::advance_z`]), by RK4 in φ otherwise. Uniform over a lane
+/// block (scenarios of different classes are grouped into different blocks).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum BwPower {
     Two,
     One,
     General,
+    /// n = 2 and β = γ.
+    TwoEqual,
 }
 
 impl BwPower {
-    pub fn of(n: f64) -> Self {
-        if n == 2.0 {
+    pub fn of(bw: &BoucWen) -> Self {
+        if bw.n == 2.0 && bw.beta == bw.gamma {
+            BwPower::TwoEqual
+        } else if bw.n == 2.0 {
             BwPower::Two
-        } else if n == 1.0 {
+        } else if bw.n == 1.0 {
             BwPower::One
         } else {
             BwPower::General
@@ -472,7 +490,7 @@ impl Damper {
         match &self.model {
             DamperModel::Viscous => DamperKind::Viscous,
             DamperModel::Bingham { .. } => DamperKind::Bingham,
-            DamperModel::BoucWen(bw) => DamperKind::BoucWen(BwPower::of(bw.n)),
+            DamperModel::BoucWen(bw) => DamperKind::BoucWen(BwPower::of(bw)),
         }
     }
 }
@@ -497,6 +515,15 @@ pub struct BoucWenConsts<R: Real> {
     /// n·(β + γ) and z's bound: the Lipschitz bound of dz/dφ.
     n_beta_gamma: R,
     z_bound: R,
+    /// The closed form's constants (n = 2, β = γ): 1/A, 1/z_b and
+    /// k = √(A·(β + γ)).
+    inv_a: R,
+    inv_z_bound: R,
+    k: R,
+    /// c1/(c0 + c1) at u = 0 and at u = cmd_max (the inverse's ends;
+    /// `share_hi` set by [`DamperConsts::gather`], which knows cmd_max).
+    share_lo: R,
+    share_hi: R,
 }
 
 impl<R: Real> BoucWenConsts<R> {
@@ -519,6 +546,11 @@ impl<R: Real> BoucWenConsts<R> {
             neg_eta: R::from_fn(|l| -bw(l).eta),
             n_beta_gamma: R::from_fn(|l| bw(l).n * (bw(l).beta + bw(l).gamma)),
             z_bound: R::from_fn(|l| bw(l).z_bound()),
+            inv_a: R::from_fn(|l| 1.0 / bw(l).a),
+            inv_z_bound: R::from_fn(|l| 1.0 / bw(l).z_bound()),
+            k: R::from_fn(|l| (bw(l).a * (bw(l).beta + bw(l).gamma)).sqrt()),
+            share_lo: R::from_fn(|l| bw(l).share(0.0)),
+            share_hi: R::from_fn(|l| bw(l).share(bw(l).v_max)),
         }
     }
 
@@ -527,7 +559,7 @@ impl<R: Real> BoucWenConsts<R> {
     fn powers(&self, power: BwPower, z: R) -> (R, R) {
         let az = z.abs();
         match power {
-            BwPower::Two => (z * az, z * z),
+            BwPower::Two | BwPower::TwoEqual => (z * az, z * z),
             BwPower::One => (z, az),
             BwPower::General => {
                 let p = az.powf(self.n_minus_1);
@@ -572,9 +604,12 @@ impl<R: Real> BoucWenConsts<R> {
         if R::all(dphi.eq(zero)) {
             return z0;
         }
+        if power == BwPower::TwoEqual {
+            return self.advance_z_closed(z0, dphi);
+        }
         let zhat = z0.abs().max(self.z_bound);
         let lip = match power {
-            BwPower::Two => self.n_beta_gamma * zhat,
+            BwPower::Two | BwPower::TwoEqual => self.n_beta_gamma * zhat,
             BwPower::One => self.n_beta_gamma,
             BwPower::General => self.n_beta_gamma * zhat.powf(self.n_minus_1),
         };
@@ -609,6 +644,48 @@ impl<R: Real> BoucWenConsts<R> {
                 return z;
             }
         }
+    }
+
+    /// Z(z0, Δφ) in closed form for n = 2 and β = γ, the exact solution of
+    /// dz/dφ over Δφ at the sign of Δφ, in the same time whatever the
+    /// stroke rate (no steps in φ). With σ = sgn(Δφ), w = σ·z and
+    /// s = |Δφ|, z's equation is dw/ds = A − β·w² − γ·w·|w|:
+    /// - w < 0: dw/ds = A (β = γ), so w = w0 + A·s until w reaches 0 at
+    ///   s = −w0/A;
+    /// - w ≥ 0: the Riccati equation dw/ds = A − (β + γ)·w², whose flow is
+    ///   the Möbius map w = (w1 + z_b·T)/(1 + w1·T/z_b), T = tanh(k·s),
+    ///   k = √(A·(β + γ)), z_b = √(A/(β + γ)) (the tanh addition theorem
+    ///   on w = z_b·tanh(k·s + atanh(w1/z_b)); it holds for w1 > z_b too).
+    ///
+    /// T = n/d comes unquotiented from [`crate::tanh::tanh_fraction`], so
+    /// the update takes one division: w = (w1·d + z_b·n)/(d + (w1/z_b)·n).
+    /// A block whose every lane has k·s below the tanh's split skips the exp
+    /// branch (the same bits: those lanes take the rational branch anyway).
+    /// A lane with Δφ = 0 returns z0; NaN in z0 or Δφ gives NaN.
+    #[inline(always)]
+    fn advance_z_closed(&self, z0: R, dphi: R) -> R {
+        let zero = R::splat(0.0);
+        let neg = dphi.lt(zero);
+        let s = dphi.abs();
+        let w0 = R::select(neg, -z0, z0);
+        // The linear stretch's length to w = 0 (> 0 only where w0 < 0);
+        // selects, not max: the same bits at ±0 in every ISA.
+        let reach = -w0 * self.inv_a;
+        let linear = reach.ge(s);
+        let w1 = R::select(w0.lt(zero), zero, w0);
+        let s2 = s - R::select(reach.gt(zero), reach, zero);
+        let s2 = R::select(s2.lt(zero), zero, s2);
+        let x = self.k * s2;
+        let (n, d) = if crate::tanh::all_rational(x) {
+            crate::tanh::tanh_fraction::<R, false>(x)
+        } else {
+            crate::tanh::tanh_fraction::<R, true>(x)
+        };
+        let riccati = w1.mul_add(d, self.z_bound * n) / (w1 * self.inv_z_bound).mul_add(n, d);
+        let w = R::select(linear, self.a.mul_add(s, w0), riccati);
+        let z = R::select(neg, -w, w);
+        // Δφ = 0: z0; NaN (a run already lost) stays NaN.
+        R::select(dphi.eq(zero), z0, R::select(dphi.eq(dphi), z, dphi))
     }
 
     /// Spencer et al.'s equations (module documentation): force and
@@ -663,10 +740,17 @@ impl<R: Real> DamperConsts<R> {
             _ => [0.0, 0.0, 0.0, 1.0],
         };
         let bw = match kind {
-            DamperKind::BoucWen(_) => Some(BoucWenConsts::gather(|l| match &damper(l).model {
-                DamperModel::BoucWen(bw) => bw,
-                _ => unreachable!("a lane block holds one damper model"),
-            })),
+            DamperKind::BoucWen(_) => {
+                let mut c = BoucWenConsts::gather(|l| match &damper(l).model {
+                    DamperModel::BoucWen(bw) => bw,
+                    _ => unreachable!("a lane block holds one damper model"),
+                });
+                c.share_hi = R::from_fn(|l| match &damper(l).model {
+                    DamperModel::BoucWen(bw) => bw.share(damper(l).cmd_max),
+                    _ => unreachable!("a lane block holds one damper model"),
+                });
+                Some(c)
+            }
             _ => None,
         };
         DamperConsts {
@@ -756,7 +840,9 @@ impl<R: Real> DamperConsts<R> {
     /// rust/model_laws.rs), inside [cmd_min, cmd_max]: at stroke `s2`, rate
     /// `r2` and, for Bouc–Wen, its states `bw` = [y, z, u].
     /// - Bingham: the closed form i = ((f_d − (c0 + β2)·ṡ)/tanh(ṡ/v_eps) − fy0)/fy_gain
-    ///   (the lowest current where tanh = 0: no current moves the force).
+    ///   (the lowest current where tanh = 0: no current moves the force),
+    ///   with tanh = n/d as the fraction of rust/tanh.rs's two branches, so
+    ///   the quotient by tanh is one division, (f_d − (c0 + β2)·ṡ)·d/n.
     /// - Bouc–Wen: α, c0 and c1 are linear in u, so F(u) = f_d is the
     ///   quadratic c1(u)·(α(u)·z + c0(u)·ẋ + k0·(x − y)) = g·(c0(u) + c1(u)),
     ///   g = f_d − k1·x − β2·ẋ; its root in [0, v_max] (else the end whose
@@ -770,11 +856,14 @@ impl<R: Real> DamperConsts<R> {
         match self.kind {
             DamperKind::Viscous => f_d / r2,
             DamperKind::Bingham => {
-                // The forward model's tanh, bit for bit.
-                let t = (r2 * self.inv_v_eps).tanh();
-                // Multiplies by 1/t (shared by a law's two calls) and 1/fy_gain.
-                let inv_t = R::splat(1.0) / t;
-                let i = (f_d - self.c0_beta2 * r2).mul_add(inv_t, -self.fy0) * self.inv_fy_gain;
+                // tanh(x) = ±n/d (odd: the fraction at |x|, the sign on the
+                // numerator), so dividing by tanh is multiplying by d and
+                // dividing by n: one division, not tanh's and 1/tanh's.
+                let x = r2 * self.inv_v_eps;
+                let (n, d) = crate::tanh::tanh_fraction::<R, true>(x.abs());
+                let g = f_d - self.c0_beta2 * r2;
+                let g = R::select(x.lt(R::splat(0.0)), -g, g);
+                let i = ((g * d) / n - self.fy0) * self.inv_fy_gain;
                 R::select(i.is_finite(), i, lo).clamp_to(lo, hi)
             }
             DamperKind::BoucWen(_) => {
@@ -788,17 +877,15 @@ impl<R: Real> DamperConsts<R> {
                 let qb = c.c1a * q0 + c.c1b * p0 - g * (c.c0b + c.c1b);
                 let qc = c.c1a * p0 - g * (c.c0a + c.c1a);
                 let zero = R::splat(0.0);
-                let sq = (qb * qb - R::splat(4.0) * qa * qc)
-                    .max(zero)
-                    .powf(R::splat(0.5));
+                let sq = (qb * qb - R::splat(4.0) * qa * qc).max(zero).sqrt();
                 let q = R::splat(-0.5) * (qb + R::select(qb.ge(zero), sq, -sq));
                 let (r1, r2_) = (q / qa, qc / q);
                 // Written out, no closures: a closure is compiled outside the
                 // lanes' target features (its intrinsics would not inline).
-                let (c1_lo, c0_lo) = (c.c1a, c.c0a);
-                let f_lo = c1_lo * p0 / (c0_lo + c1_lo) + base;
-                let (c1_hi, c0_hi) = (c.c1b.mul_add(hi, c.c1a), c.c0b.mul_add(hi, c.c0a));
-                let f_hi = c1_hi * (q0.mul_add(hi, p0)) / (c0_hi + c1_hi) + base;
+                // The ends' forces: c1/(c0 + c1) at 0 and at cmd_max are
+                // constants (multiplies, not divisions).
+                let f_lo = p0.mul_add(c.share_lo, base);
+                let f_hi = q0.mul_add(hi, p0).mul_add(c.share_hi, base);
                 let nearer_low = (f_lo - f_d).abs().le((f_hi - f_d).abs());
                 let end = R::select(nearer_low, zero, hi);
                 let in1 = r1.ge(zero) & r1.le(hi);
@@ -955,8 +1042,10 @@ mod tests {
     fn z_update_takes_the_ceiling_count_of_steps_in_phi_in_every_lane() {
         use crate::real::Lanes;
         let bw = BoucWen::spencer1997();
-        let power = BwPower::of(bw.n);
-        assert_eq!(power, BwPower::Two);
+        // The RK4-in-φ update (n = 2 with β ≠ γ; the preset's own class,
+        // β = γ, takes the closed form: the next test).
+        assert_eq!(BwPower::of(&bw), BwPower::TwoEqual);
+        let power = BwPower::Two;
         let lip_of = |z0: f64| bw.n * (bw.beta + bw.gamma) * z0.abs().max(bw.z_bound());
         let reference = |z0: f64, dphi: f64| -> f64 {
             let want = dphi.abs() * lip_of(z0);
@@ -1003,6 +1092,110 @@ mod tests {
                 let one = c1.advance_z(power, z0, dphi);
                 assert_eq!(one.to_bits(), want.to_bits(), "z0 {z0}, dphi {dphi}");
                 assert_eq!(got.lane(l).to_bits(), want.to_bits(), "lane {l}");
+            }
+        }
+    }
+
+    /// The closed-form update (n = 2, β = γ: the preset) against z's
+    /// equation integrated independently (RK4 in φ in 20,000 steps on
+    /// dz/dφ = A − β·|z|^n − γ·sgn(Δφ)·z·|z|^(n−1) with powf, as written in
+    /// the paper), from inside, at and beyond z's bound, both signs, with
+    /// and without a zero crossing, from one φ-step's worth of Δφ to a
+    /// thousand; it is more accurate than the RK4-in-φ update at its step
+    /// rule. Every lane's bits are its width-1 bits, in blocks of small
+    /// steps only (no exp) and mixed with large ones; Δφ = 0 returns z0
+    /// and NaN stays NaN.
+    #[test]
+    fn closed_form_z_update_is_exact_and_the_same_in_every_lane() {
+        use crate::real::Lanes;
+        let bw = BoucWen::spencer1997();
+        assert_eq!(BwPower::of(&bw), BwPower::TwoEqual);
+        let zb = bw.z_bound();
+        let reference = |z0: f64, dphi: f64| -> f64 {
+            let m = 20_000;
+            let h = dphi / m as f64;
+            let sg = dphi.signum();
+            let f = |z: f64| {
+                bw.a - bw.beta * z.abs().powf(bw.n) - bw.gamma * sg * z * z.abs().powf(bw.n - 1.0)
+            };
+            // z carried with a Kahan compensation (20,000 small increments).
+            let (mut z, mut c) = (z0, 0.0);
+            for _ in 0..m {
+                let k1 = f(z);
+                let k2 = f(z + 0.5 * h * k1);
+                let k3 = f(z + 0.5 * h * k2);
+                let k4 = f(z + h * k3);
+                let inc = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4) - c;
+                let t = z + inc;
+                c = (t - z) - inc;
+                z = t;
+            }
+            z
+        };
+        let c1 = BoucWenConsts::<f64>::gather(|_| &bw);
+        let c16 = BoucWenConsts::<Lanes<16>>::gather(|_| &bw);
+        let mut cases = Vec::new();
+        for z0 in [0.0, 0.3, -0.3, 0.999, -0.999, 1.0, -1.0, 1.2, -1.2] {
+            for d in [1e-9, 1e-7, 3e-6, 1e-5, 1.3e-5, 3e-5, 1e-4, 1e-3, 1e-2] {
+                cases.push((z0 * zb, d));
+                cases.push((z0 * zb, -d));
+            }
+        }
+        let (mut worst_closed, mut worst_rk4) = (0.0f64, 0.0f64);
+        for &(z0, dphi) in &cases {
+            let want = reference(z0, dphi);
+            let got = c1.advance_z(BwPower::TwoEqual, z0, dphi);
+            let rk4 = c1.advance_z(BwPower::Two, z0, dphi);
+            let err = (got - want).abs() / zb;
+            assert!(
+                err < 2e-14,
+                "z0 {z0}, dphi {dphi}: {got} vs {want} ({err:e})"
+            );
+            worst_closed = worst_closed.max(err);
+            worst_rk4 = worst_rk4.max((rk4 - want).abs() / zb);
+        }
+        eprintln!("closed form: worst |Δz|/z_b {worst_closed:e}; RK4 in φ: {worst_rk4:e}");
+        assert!(
+            worst_closed < worst_rk4 / 1e3,
+            "{worst_closed:e} vs {worst_rk4:e}"
+        );
+        // Lanes: blocks of small steps only (the rational branch alone),
+        // then the same lanes beside large steps (both branches).
+        let small: Vec<(f64, f64)> = cases
+            .iter()
+            .copied()
+            .filter(|c| c.1.abs() < 1.3e-5)
+            .collect();
+        for chunk in small.chunks(8) {
+            let mut only = chunk.to_vec();
+            while only.len() < 16 {
+                only.push((0.1 * zb, 2e-6));
+            }
+            let mut mixed = only.clone();
+            for i in 8..16 {
+                mixed[i] = (-0.5 * zb, 5e-4 * (i as f64 - 7.5));
+            }
+            for block in [only, mixed] {
+                let z0 = Lanes::<16>::from_fn(|l| block[l].0);
+                let dphi = Lanes::<16>::from_fn(|l| block[l].1);
+                let got = c16.advance_z(BwPower::TwoEqual, z0, dphi);
+                for (l, &(z0, dphi)) in block.iter().enumerate() {
+                    let one = c1.advance_z(BwPower::TwoEqual, z0, dphi);
+                    assert_eq!(
+                        got.lane(l).to_bits(),
+                        one.to_bits(),
+                        "lane {l}: {z0} {dphi}"
+                    );
+                }
+            }
+        }
+        let z0 = Lanes::<16>::from_fn(|l| [0.3 * zb, f64::NAN, 0.2 * zb][l % 3]);
+        let dphi = Lanes::<16>::from_fn(|l| [0.0, 1e-5, f64::NAN][l % 3]);
+        let got = c16.advance_z(BwPower::TwoEqual, z0, dphi);
+        for l in 0..16 {
+            match l % 3 {
+                0 => assert_eq!(got.lane(l), 0.3 * zb),
+                _ => assert!(got.lane(l).is_nan(), "lane {l}"),
             }
         }
     }

@@ -203,10 +203,17 @@ pub fn one_frequency(block: &[&Scenario]) -> bool {
 
 /// Where a block's base motion comes from, refilled every BLOCK steps.
 enum Base<'a, R: Real> {
-    /// Whole-run tables: one for every lane, or one per lane.
-    Tables {
+    /// One whole-run table for every lane (a loop compiled with
+    /// `ONE_TABLE` = false: an MR spring's blocks).
+    Table { table: &'a BaseTable, at: usize },
+    /// One whole-run table per lane, copied block by block into rows of
+    /// `R::WIDTH` values, one row per sample (read as one vector, where
+    /// gathering a value from each lane's table at every stage ran at a
+    /// third of the one-table speed).
+    Gathered {
         tables: &'a [&'a BaseTable],
-        at: usize,
+        z: Vec<f64>,
+        v: Vec<f64>,
     },
     /// One realisation for every lane, filled here block by block.
     Shared {
@@ -241,7 +248,14 @@ impl<'a, R: Real> Base<'a, R> {
         len: usize,
     ) -> Self {
         if let Some(tables) = tables {
-            return Base::Tables { tables, at: 0 };
+            if let [table] = tables {
+                return Base::Table { table, at: 0 };
+            }
+            return Base::Gathered {
+                tables,
+                z: vec![0.0; len * R::WIDTH],
+                v: vec![0.0; len * R::WIDTH],
+            };
         }
         let d0 = &lane(0).disturbance;
         if (0..R::WIDTH).all(|l| lane(l).disturbance == *d0) {
@@ -279,7 +293,19 @@ impl<'a, R: Real> Base<'a, R> {
     /// The samples of the BLOCK steps from step k: m half-step samples from t0.
     fn refill(&mut self, k: usize, t0: f64, step: f64, m: usize) {
         match self {
-            Base::Tables { tables, at } => *at = (k / BLOCK) * tables[0].stride,
+            Base::Table { table, at } => *at = (k / BLOCK) * table.stride,
+            Base::Gathered { tables, z, v } => {
+                let at = (k / BLOCK) * tables[0].stride;
+                let last = tables.len() - 1;
+                let lane_z: Vec<&[f64]> = (0..R::WIDTH)
+                    .map(|l| &tables[l.min(last)].z[at..at + m])
+                    .collect();
+                let lane_v: Vec<&[f64]> = (0..R::WIDTH)
+                    .map(|l| &tables[l.min(last)].v[at..at + m])
+                    .collect();
+                interleave::<R>(&lane_z, &mut z[..m * R::WIDTH]);
+                interleave::<R>(&lane_v, &mut v[..m * R::WIDTH]);
+            }
             Base::Shared { dist, z, v } => dist.fill(t0, step, &mut z[..m], &mut v[..m]),
             Base::Phased { freq, z, v, .. } => fill_unit(*freq, t0, step, &mut z[..m], &mut v[..m]),
             Base::PerLane {
@@ -304,20 +330,15 @@ impl<'a, R: Real> Base<'a, R> {
     #[inline(always)]
     fn at(&self, j: usize) -> (R, R) {
         match self {
-            Base::Tables { tables, at } => {
-                if tables.len() == 1 {
-                    let t = tables[0];
-                    (R::splat(t.z[at + j]), R::splat(t.v[at + j]))
-                } else {
-                    let last = tables.len() - 1;
-                    let i = at + j;
-                    (
-                        R::from_fn(|l| tables[l.min(last)].z[i]),
-                        R::from_fn(|l| tables[l.min(last)].v[i]),
-                    )
-                }
-            }
+            Base::Table { table, at } => (R::splat(table.z[at + j]), R::splat(table.v[at + j])),
             Base::Shared { z, v, .. } => (R::splat(z[j]), R::splat(v[j])),
+            Base::Gathered { z, v, .. } => {
+                let (z, v) = (
+                    &z[j * R::WIDTH..][..R::WIDTH],
+                    &v[j * R::WIDTH..][..R::WIDTH],
+                );
+                (R::from_fn(|l| z[l]), R::from_fn(|l| v[l]))
+            }
             Base::Phased { a, b, d, z, v, .. } => {
                 let (u, w) = (R::splat(z[j]), R::splat(v[j]));
                 (a.mul_add(u, *b * w), a.mul_add(w, -(*d * u)))
@@ -326,6 +347,42 @@ impl<'a, R: Real> Base<'a, R> {
         }
     }
 }
+
+/// `dst[j·W + l] = src[l][j]`: W lanes' samples side by side, a row of W
+/// values per sample, written row by row (one lane at a time would store
+/// W apart, a cache line per value).
+#[inline(always)]
+fn interleave<R: Real>(src: &[&[f64]], dst: &mut [f64]) {
+    let w = R::WIDTH;
+    let src = &src[..w];
+    let m = dst.len() / w;
+    for l in src {
+        assert!(l.len() >= m);
+    }
+    for (j, row) in dst.chunks_exact_mut(w).enumerate() {
+        if j % 8 == 0 {
+            // 16 sources at once are more streams than the hardware
+            // prefetcher follows: ask for each one's line 512 B ahead.
+            #[cfg(target_arch = "x86_64")]
+            for s in src {
+                if j + PREFETCH_AHEAD < s.len() {
+                    // SAFETY: a prefetch of an address inside the slice.
+                    unsafe {
+                        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                        _mm_prefetch::<_MM_HINT_T0>(s.as_ptr().add(j + PREFETCH_AHEAD) as *const i8);
+                    }
+                }
+            }
+        }
+        for (d, s) in row.iter_mut().zip(src) {
+            // SAFETY: j < m <= every source's length (checked above).
+            *d = unsafe { *s.get_unchecked(j) };
+        }
+    }
+}
+
+/// How far ahead [`interleave`] prefetches (samples: 8 cache lines).
+const PREFETCH_AHEAD: usize = 64;
 
 /// The mount at an RK4 stage: base motion and the force on m2 at t + h/2
 /// and t + h, the held command.

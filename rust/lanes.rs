@@ -144,46 +144,47 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     let width = scenarios.iter().map(|s| live_states(s)).max().unwrap_or(4);
     // One table for every lane and no MR spring, the commonest block: a
     // loop of its own (see kernel::run).
-    let one = matches!(tables, Some([_])) && scenarios.iter().all(|s| s.mount.spring.is_none());
-    // Of those, the blocks that need none of the step's optional machinery
-    // (kernel::lean_kind): a loop without those checks, per damper model and
-    // for PID-only blocks.
-    let lean = if one && width < crate::model::STATE_LEN {
+    let one = matches!(tables, Some([_]));
+    let spring = scenarios.iter().any(|s| s.mount.spring.is_some());
+    // Of the one-table blocks without an MR spring, those that need none of
+    // the step's optional machinery (kernel::lean_kind): a loop without
+    // those checks, per damper model and for PID-only blocks.
+    let lean = if one && !spring && width < crate::model::STATE_LEN {
         kernel::lean_kind(scenarios)
     } else {
         kernel::FULL
     };
+    const V: u8 = kernel::LEAN_VISCOUS;
+    const B: u8 = kernel::LEAN_BINGHAM;
     const VP: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_PID;
     const BP: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID;
+    const FULL: u8 = kernel::FULL;
     macro_rules! widths {
         ($f:ident) => {
-            match (width, one, lean) {
-                (4, true, kernel::LEAN_VISCOUS) => {
-                    $f::<4, true, false, { kernel::LEAN_VISCOUS }>(scenarios, tables)
+            match (width, one, spring, lean) {
+                (4, true, false, V) => $f::<4, true, false, V>(scenarios, tables),
+                (4, true, false, B) => $f::<4, true, false, B>(scenarios, tables),
+                (4, true, false, VP) => $f::<4, true, false, VP>(scenarios, tables),
+                (4, true, false, BP) => $f::<4, true, false, BP>(scenarios, tables),
+                (4, true, false, _) => $f::<4, true, false, FULL>(scenarios, tables),
+                (4, false, false, _) => $f::<4, false, false, FULL>(scenarios, tables),
+                (4, _, true, _) => $f::<4, false, true, FULL>(scenarios, tables),
+                (5, true, false, V) => $f::<5, true, false, V>(scenarios, tables),
+                (5, true, false, B) => $f::<5, true, false, B>(scenarios, tables),
+                (5, true, false, VP) => $f::<5, true, false, VP>(scenarios, tables),
+                (5, true, false, BP) => $f::<5, true, false, BP>(scenarios, tables),
+                (5, true, false, _) => $f::<5, true, false, FULL>(scenarios, tables),
+                (5, false, false, _) => $f::<5, false, false, FULL>(scenarios, tables),
+                (5, _, true, _) => $f::<5, false, true, FULL>(scenarios, tables),
+                (_, true, false, _) => {
+                    $f::<{ crate::model::STATE_LEN }, true, false, FULL>(scenarios, tables)
                 }
-                (4, true, kernel::LEAN_BINGHAM) => {
-                    $f::<4, true, false, { kernel::LEAN_BINGHAM }>(scenarios, tables)
+                (_, false, false, _) => {
+                    $f::<{ crate::model::STATE_LEN }, false, false, FULL>(scenarios, tables)
                 }
-                (4, true, VP) => $f::<4, true, false, VP>(scenarios, tables),
-                (4, true, BP) => $f::<4, true, false, BP>(scenarios, tables),
-                (4, true, _) => $f::<4, true, false, { kernel::FULL }>(scenarios, tables),
-                (4, false, _) => $f::<4, false, true, { kernel::FULL }>(scenarios, tables),
-                (5, true, kernel::LEAN_VISCOUS) => {
-                    $f::<5, true, false, { kernel::LEAN_VISCOUS }>(scenarios, tables)
+                (_, _, true, _) => {
+                    $f::<{ crate::model::STATE_LEN }, false, true, FULL>(scenarios, tables)
                 }
-                (5, true, kernel::LEAN_BINGHAM) => {
-                    $f::<5, true, false, { kernel::LEAN_BINGHAM }>(scenarios, tables)
-                }
-                (5, true, VP) => $f::<5, true, false, VP>(scenarios, tables),
-                (5, true, BP) => $f::<5, true, false, BP>(scenarios, tables),
-                (5, true, _) => $f::<5, true, false, { kernel::FULL }>(scenarios, tables),
-                (5, false, _) => $f::<5, false, true, { kernel::FULL }>(scenarios, tables),
-                (_, true, _) => $f::<{ crate::model::STATE_LEN }, true, false, { kernel::FULL }>(
-                    scenarios, tables,
-                ),
-                (_, false, _) => $f::<{ crate::model::STATE_LEN }, false, true, { kernel::FULL }>(
-                    scenarios, tables,
-                ),
             }
         };
     }

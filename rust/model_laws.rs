@@ -265,19 +265,28 @@ impl<R: Real> ModelConsts<R> {
         for i in 0..4 {
             state[i] = R::select(self.lqg, xh[i], x[i]);
         }
-        let kx = self.k[3].mul_add(
-            state[3],
-            self.k[2].mul_add(state[2], self.k[1].mul_add(state[1], self.k[0] * state[0])),
-        );
-        let f_opt = -kx;
-        let u = [m.f, m.a2 + noise, stroke + noise2];
-        for i in 0..4 {
-            let (g, p) = (&self.gamma[3 * i..3 * i + 3], &self.phi[4 * i..4 * i + 4]);
-            let acc = g[2].mul_add(u[2], g[1].mul_add(u[1], g[0] * u[0]));
-            st.xhat[i] = p[3].mul_add(
-                xh[3],
-                p[2].mul_add(xh[2], p[1].mul_add(xh[1], p[0].mul_add(xh[0], acc))),
-            );
+        // (−K·x only in a block with a clipped-optimal lane, −xᵀPB only with
+        // a Lyapunov lane: elsewhere the final selects drop them.)
+        let f_opt = if R::all(!self.optimal) {
+            zero
+        } else {
+            -self.k[3].mul_add(
+                state[3],
+                self.k[2].mul_add(state[2], self.k[1].mul_add(state[1], self.k[0] * state[0])),
+            )
+        };
+        // (Skipped in a block with no lqg lane: the estimate is read only
+        // where lqg selects it, so no lane's bits change.)
+        if !R::all(!self.lqg) {
+            let u = [m.f, m.a2 + noise, stroke + noise2];
+            for i in 0..4 {
+                let (g, p) = (&self.gamma[3 * i..3 * i + 3], &self.phi[4 * i..4 * i + 4]);
+                let acc = g[2].mul_add(u[2], g[1].mul_add(u[1], g[0] * u[0]));
+                st.xhat[i] = p[3].mul_add(
+                    xh[3],
+                    p[2].mul_add(xh[2], p[1].mul_add(xh[1], p[0].mul_add(xh[0], acc))),
+                );
+            }
         }
         // Modulated friction: hold s where ṡ crossed (or touched) zero.
         let crossed = (ds * st.last_rate).le(zero);
@@ -299,11 +308,15 @@ impl<R: Real> ModelConsts<R> {
                 m.f,
             )
         };
-        let xpb = self.pb[3].mul_add(
-            x[3],
-            self.pb[2].mul_add(x[2], self.pb[1].mul_add(x[1], self.pb[0] * x[0])),
-        );
-        let lyapunov = R::select((-xpb * lyap_force).gt(zero), r.hi, r.off);
+        let lyapunov = if R::all(!self.lyapunov) {
+            zero
+        } else {
+            let xpb = self.pb[3].mul_add(
+                x[3],
+                self.pb[2].mul_add(x[2], self.pb[1].mul_add(x[1], self.pb[0] * x[0])),
+            );
+            R::select((-xpb * lyap_force).gt(zero), r.hi, r.off)
+        };
         // Force tracking: the desired force through the damper's inverse.
         // (Skipped when no lane of the block tracks: the selects would drop
         // it; and each inverse when no lane of the block is of its law.)

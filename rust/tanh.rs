@@ -65,6 +65,18 @@ const EXP_TAYLOR: [f64; 14] = [
     1.0 / 6227020800.0,
 ];
 
+/// Cephes' P(z) and Q(z) (Horner, the FMAs of both tanh forms).
+#[inline(always)]
+fn cephes_pq<R: Real>(z: R) -> (R, R) {
+    let p = z
+        .mul_add(R::splat(P[0]), R::splat(P[1]))
+        .mul_add(z, R::splat(P[2]));
+    let q = (z + R::splat(Q[0]))
+        .mul_add(z, R::splat(Q[1]))
+        .mul_add(z, R::splat(Q[2]));
+    (p, q)
+}
+
 /// exp(y) for y in [−2·SATURATE, 0], to about 1 ulp.
 #[inline(always)]
 fn exp_nonpositive<R: Real>(y: R) -> R {
@@ -103,14 +115,18 @@ pub fn tanh<R: Real>(x: R) -> R {
     let zero = R::splat(0.0);
     let a = x.abs();
     let small = a.lt(R::splat(SPLIT));
+    if R::all(!small) {
+        // No lane on the rational branch (a Bingham damper's stroke rates
+        // mostly well beyond v_eps): the exp branch alone, the same bits.
+        let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
+        let e = exp_nonpositive(held * R::splat(-2.0));
+        let th = (-one).mul_add((e + e) / (e + one), one);
+        let th = R::select(!x.lt(zero), th, -th);
+        return R::select(a.gt(R::splat(TINY)), th, x);
+    }
     // The rational branch's correction x·z·P(z) / Q(z).
     let z = x * x;
-    let p = z
-        .mul_add(R::splat(P[0]), R::splat(P[1]))
-        .mul_add(z, R::splat(P[2]));
-    let q = (z + R::splat(Q[0]))
-        .mul_add(z, R::splat(Q[1]))
-        .mul_add(z, R::splat(Q[2]));
+    let (p, q) = cephes_pq(z);
     // The exp branch's 2e/(1 + e), e = exp(−2|x|) (NaN becomes SATURATE
     // here; the last select returns it). One division for both branches.
     let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
@@ -123,6 +139,42 @@ pub fn tanh<R: Real>(x: R) -> R {
     // The exp branch ran on |x|: give it x's sign (an exact negation).
     let th = R::select(small | !x.lt(zero), th, -th);
     R::select(a.gt(R::splat(TINY)), th, x)
+}
+
+/// tanh(x) = n/d for x ≥ 0 as a fraction, not divided (for a caller that
+/// folds it into a division of its own: Bouc–Wen's closed-form z update and
+/// the Bingham inverse, rust/damper.rs): the same two branches as [`tanh`], n = x·(Q(z) +
+/// z·P(z)) over d = Q(z) below [`SPLIT`] (z = x²), n = 1 − e over
+/// d = 1 + e at and above it (e = exp(−2x), x held at `SATURATE`; NaN gives
+/// the exp branch at `SATURATE`). `EXP = false` computes the rational branch
+/// only, for a block whose every lane is below [`SPLIT`] (the caller tests
+/// [`all_rational`]): the bits of those lanes are the same either way.
+#[cfg_attr(not(debug_assertions), inline(always))]
+#[cfg_attr(debug_assertions, inline(never))]
+pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
+    let one = R::splat(1.0);
+    let small = x.lt(R::splat(SPLIT));
+    let held = R::select(x.lt(R::splat(SATURATE)), x, R::splat(SATURATE));
+    if EXP && R::all(!small) {
+        // No lane on the rational branch: the exp branch alone, the same bits.
+        let e = exp_nonpositive(held * R::splat(-2.0));
+        return (one - e, one + e);
+    }
+    let z = x * x;
+    let (p, q) = cephes_pq(z);
+    let n_r = x * z.mul_add(p, q);
+    if !EXP {
+        return (n_r, q);
+    }
+    let e = exp_nonpositive(held * R::splat(-2.0));
+    (R::select(small, n_r, one - e), R::select(small, q, one + e))
+}
+
+/// Every lane of `x` is below the rational branch's split (false for NaN):
+/// [`tanh_fraction`] needs no exp.
+#[inline(always)]
+pub fn all_rational<R: Real>(x: R) -> bool {
+    R::all(x.lt(R::splat(SPLIT)))
 }
 
 #[cfg(test)]

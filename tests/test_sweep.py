@@ -262,6 +262,85 @@ def test_default_chunk_size():
     assert len(tiny.chunks(runner.default_chunk_size(tiny, jobs=2))) >= 8
 
 
+def test_grid_chunks_hold_whole_replicate_groups():
+    # 64 grid points x 10 replicates: chunks of 16 whole points, so each chunk
+    # holds 16 scenarios of every replicate (one lane block per replicate, its
+    # lanes reading one base-motion table).
+    d = config(replications=10, t_end=0.1, dt=1e-3)
+    d["controller"]["kp"] = {"geomspace": [1e4, 1e6, 8]}
+    d["controller"]["kd"] = {"linspace": [1e2, 1e3, 8]}
+    cfg = mrsweep.load_config(d)
+    size = runner.default_chunk_size(cfg, jobs=2)
+    assert size == runner.LANE_BLOCK * 10
+    for start, stop in cfg.chunks(size):
+        ch = cfg.chunk(start, stop)
+        assert np.bincount(ch.replicate).tolist() == [runner.LANE_BLOCK] * 10
+    # Too few scenarios for two such chunks per worker: the usual size.
+    assert runner.default_chunk_size(cfg, jobs=4) % (runner.LANE_BLOCK * 10) != 0
+
+
+def test_calibrated_estimate_is_within_a_factor_of_the_measured_run():
+    # What `validate` prints: each case's rate measured on one lane block as the
+    # run forms it, against the core's CPU time over the run's chunks (a grid of
+    # 16 points, whose blocks share a few tables, and a single point, whose
+    # lanes read a table each; 48 replicates). The estimate it replaced, 4
+    # scenarios in a 16-lane block, said several times the time.
+    import time
+
+    from mrsweep.capacity import estimate
+
+    d = config(replications=48, t_end=1.0, dt=2e-4)
+    d["controller"]["kp"] = {"geomspace": [1e4, 1e6, 4]}
+    d["controller"]["kd"] = {"linspace": [1e2, 1e3, 4]}
+    d["case"] = [
+        {"name": "grid"},
+        {"name": "one", "controller": {"kp": 1e5, "kd": 1e3}},
+    ]
+    cfg = mrsweep.load_config(d)
+    est = estimate(cfg, jobs=1, calibrate=True)
+    assert est.calibrated
+    measured = []
+    for _ in range(3):
+        t = time.thread_time()
+        for start, stop in cfg.chunks(runner.default_chunk_size(cfg, 1)):
+            ch = cfg.chunk(start, stop)
+            c = ch.case
+            runner._batch(c.options, c.params, ch.columns, ch.seed, c.arrays or None)
+        measured.append(time.thread_time() - t)
+    assert min(measured) / 2 < est.seconds < 2 * min(measured), (est, measured)
+
+
+def _core_seconds(cfg, jobs=1):
+    """The core's CPU time over the run's chunks, the best of three."""
+    import time
+
+    best = float("inf")
+    for _ in range(3):
+        t = time.thread_time()
+        for start, stop in cfg.chunks(runner.default_chunk_size(cfg, jobs)):
+            ch = cfg.chunk(start, stop)
+            c = ch.case
+            runner._batch(c.options, c.params, ch.columns, ch.seed, c.arrays or None)
+        best = min(best, time.thread_time() - t)
+    return best
+
+
+def test_calibrated_estimate_samples_a_block_as_the_core_forms_it():
+    # A design whose rows draw the measurement delay: the core sorts a chunk's
+    # scenarios by delay (a block shares its delay line) before seed, so the
+    # run's blocks are full; 16 scenarios of one seed would hold many delays,
+    # blocks of a lane or two, and say several times the run's time.
+    from mrsweep.capacity import estimate
+
+    d = config(replications=4, t_end=1.0, dt=2e-4)
+    d["controller"].update(kp=1e5, kd=1e3, delay={"uniform": [0.0, 2e-3]})
+    d["design"] = {"method": "sobol", "n": 128}
+    cfg = mrsweep.load_config(d)
+    est = estimate(cfg, jobs=1, calibrate=True)
+    measured = _core_seconds(cfg)
+    assert measured / 2 < est.seconds < 2 * measured, (est, measured)
+
+
 def test_resume_keeps_chunk_size(tmp_path):
     out = run(tmp_path, config(), chunk_size=4)
     (out / "scenarios" / "part-00001.parquet").unlink()
