@@ -75,6 +75,21 @@ fn selected(p: &Params) -> PyResult<Columns> {
     Ok(MetricConfig::from_params(p)?.columns)
 }
 
+/// The computed metrics of a result, by name: the selected columns only.
+fn computed<T>(
+    p: &Params,
+    metrics: impl IntoIterator<Item = T>,
+) -> PyResult<Vec<(&'static str, T)>> {
+    let columns = selected(p)?;
+    Ok(METRIC_NAMES
+        .iter()
+        .zip(metrics)
+        .enumerate()
+        .filter(|(i, _)| columns & 1 << i != 0)
+        .map(|(_, (name, value))| (*name, value))
+        .collect())
+}
+
 /// Builds (but does not run) a scenario: the core's own validation, so a
 /// config error is caught before anything is written.
 #[pyfunction(name = "check")]
@@ -102,12 +117,9 @@ fn simulate_py<'py>(
 ) -> PyResult<(Bound<'py, PyDict>, Option<Bound<'py, PyDict>>)> {
     let p = to_params(options, params, arrays)?;
     let result = detached(py, || simulate(&p, seed, every))?;
-    let columns = selected(&p)?;
     let metrics = PyDict::new(py);
-    for (i, (name, value)) in METRIC_NAMES.iter().zip(result.metrics).enumerate() {
-        if columns & 1 << i != 0 {
-            metrics.set_item(name, value)?;
-        }
+    for (name, value) in computed(&p, result.metrics)? {
+        metrics.set_item(name, value)?;
     }
     metrics.set_item("status", result.status.as_str())?;
     metrics.set_item("diverged_at", result.diverged_at)?;
@@ -150,12 +162,9 @@ fn run_batch_py<'py>(
     let cols = column_slices(&columns)?;
     let seeds = seeds.as_slice()?;
     let out = detached(py, || run_batch(&p, &cols, seeds))?;
-    let columns = selected(&p)?;
     let d = PyDict::new(py);
-    for (i, (name, col)) in METRIC_NAMES.iter().zip(out.metrics).enumerate() {
-        if columns & 1 << i != 0 {
-            d.set_item(name, col.into_pyarray(py))?;
-        }
+    for (name, col) in computed(&p, out.metrics)? {
+        d.set_item(name, col.into_pyarray(py))?;
     }
     d.set_item("status", out.status.into_pyarray(py))?;
     d.set_item("diverged_at", out.diverged_at.into_pyarray(py))?;

@@ -99,27 +99,37 @@ def reference(volts: float) -> dict[str, float]:
     return {"a2_rms": float(np.sqrt(np.mean(a2 * a2))), "z2_peak": float(np.max(np.abs(z2)))}
 
 
-def core(volts: float, **extra: float) -> dict:
+def core_inputs(kind: str, t_end: float, volts: float) -> tuple[dict, dict]:
+    """The core's options and parameters of the passive Bouc–Wen plant above."""
     opts = {
-        "disturbance.kind": "bump",
+        "disturbance.kind": kind,
         "damper.model": "bouc-wen",
         "plant.contact": "bilateral",
         "controller.law": "passive",
     }
     params = {
-        "run.t_end": T_END,
+        "run.t_end": t_end,
         "run.dt": DT,
         "plant.m1": M1,
         "plant.m2": M2,
         "plant.c1": C1,
         "plant.c2": C2,
         "plant.beta1": 0.0,
-        "disturbance.height": HEIGHT,
-        "disturbance.length": LENGTH,
-        "disturbance.speed": SPEED,
         "controller.command": volts,
-        **extra,
     }
+    return opts, params
+
+
+def core(volts: float, **extra: float) -> dict:
+    opts, params = core_inputs("bump", T_END, volts)
+    params.update(
+        {
+            "disturbance.height": HEIGHT,
+            "disturbance.length": LENGTH,
+            "disturbance.speed": SPEED,
+            **extra,
+        }
+    )
     return _core.simulate(opts, params, 0, 0)[0]
 
 
@@ -177,24 +187,8 @@ def fast_reference(volts: float, t: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def fast_core(volts: float) -> dict[str, np.ndarray]:
-    opts = {
-        "disturbance.kind": "harmonic",
-        "damper.model": "bouc-wen",
-        "plant.contact": "bilateral",
-        "controller.law": "passive",
-    }
-    params = {
-        "run.t_end": T_FAST,
-        "run.dt": DT,
-        "plant.m1": M1,
-        "plant.m2": M2,
-        "plant.c1": C1,
-        "plant.c2": C2,
-        "plant.beta1": 0.0,
-        "disturbance.amplitude": AMP,
-        "disturbance.freq_hz": FREQ,
-        "controller.command": volts,
-    }
+    opts, params = core_inputs("harmonic", T_FAST, volts)
+    params.update({"disturbance.amplitude": AMP, "disturbance.freq_hz": FREQ})
     metrics, trace = _core.simulate(opts, params, 0, 1)
     assert metrics["status"] == "ok"
     return {k: np.asarray(v) for k, v in trace.items()}
