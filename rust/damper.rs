@@ -806,13 +806,43 @@ impl<R: Real> DamperConsts<R> {
         eff: R,
         dx: &mut [R; N],
     ) -> R {
+        self.force_and_deriv_at(s2, r2, x, cmd, eff, None, dx)
+    }
+
+    /// Bingham's smoothed yield tanh(r2/v_eps) at stroke rate `r2`: the part
+    /// of its force that does not depend on the command (the costly part).
+    #[inline(always)]
+    pub fn yield_shape(&self, r2: R) -> R {
+        (r2 * self.inv_v_eps).tanh()
+    }
+
+    /// [`Self::force_and_deriv`], with Bingham's [`Self::yield_shape`] at
+    /// this `r2` given when the caller has it already (`shape`: the same
+    /// value, so the same bits; the kernel's measurement and the step's
+    /// first stage evaluate the mount at one state under two commands).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub fn force_and_deriv_at<const N: usize>(
+        &self,
+        s2: R,
+        r2: R,
+        x: &[R; N],
+        cmd: R,
+        eff: R,
+        shape: Option<R>,
+        dx: &mut [R; N],
+    ) -> R {
         if N > LAG {
             dx[LAG] = (cmd - x[LAG]) * self.inv_tau;
         }
         match self.kind {
             DamperKind::Viscous => eff * r2,
             DamperKind::Bingham => {
-                self.c0_beta2 * r2 + (self.fy0 + self.fy_gain * eff) * (r2 * self.inv_v_eps).tanh()
+                let shape = match shape {
+                    Some(t) => t,
+                    None => self.yield_shape(r2),
+                };
+                self.c0_beta2 * r2 + (self.fy0 + self.fy_gain * eff) * shape
             }
             DamperKind::BoucWen(power) => {
                 assert!(N == STATE_LEN, "Bouc–Wen needs its internal states");

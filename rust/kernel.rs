@@ -655,12 +655,21 @@ pub const LEAN_BINGHAM: u8 = 2;
 /// [`run`]'s `LEAN`, added to [`LEAN_VISCOUS`] or [`LEAN_BINGHAM`]: every
 /// lane's law is a PID (the law family's dispatch folds away).
 pub const LEAN_PID: u8 = 4;
+/// [`run`]'s `LEAN`, added to [`LEAN_VISCOUS`] or [`LEAN_BINGHAM`] (and
+/// [`LEAN_PID`]): some lane's measurement is delayed, noisy or reads a2 or
+/// the damper's force, so the loop keeps that machinery (the delay line,
+/// the noise draws, the measurement's own evaluation) as run-time checks,
+/// while the rest of the lean loop's constants hold (damper model, one
+/// sub-step, no force on m2, no trace).
+pub const LEAN_SENSED: u8 = 8;
 
 /// The `LEAN` instance of [`run`] that `block` may run in: [`LEAN_VISCOUS`]
 /// or [`LEAN_BINGHAM`] when it needs none of the step's optional machinery
-/// (no measurement delay, sensor noise or a2 measurement, no force on m2,
-/// one sub-step) and every damper is of that model, plus [`LEAN_PID`] when
-/// every law is a PID; else [`FULL`].
+/// but the measurement's (no force on m2, one sub-step) and every damper is
+/// of that model, plus [`LEAN_PID`] when every law is a PID, plus
+/// [`LEAN_SENSED`] when some lane's measurement is delayed, noisy or reads
+/// a2 (or the damper's force); else [`FULL`]. (rust/lanes.rs compiles the
+/// kinds it has instances of and runs any other in the full loop.)
 pub fn lean_kind(block: &[&Scenario]) -> u8 {
     let kind = match block[0].mount.damper.kind() {
         DamperKind::Viscous => LEAN_VISCOUS,
@@ -669,18 +678,19 @@ pub fn lean_kind(block: &[&Scenario]) -> u8 {
     };
     let lean = block.iter().all(|s| {
         s.mount.damper.kind() == block[0].mount.damper.kind()
-            && s.controller.delay_steps() == 0
-            && s.controller.sensor().0 <= 0.0
-            && !s.controller.needs_acceleration()
             && !s.force.is_some()
             && s.substeps == 1
     });
+    let sensed = block.iter().any(|s| {
+        s.controller.delay_steps() > 0
+            || s.controller.sensor().0 > 0.0
+            || s.controller.needs_acceleration()
+    });
     let pid = block.iter().all(|s| s.controller.is_pid());
-    match (lean, pid) {
-        (false, _) => FULL,
-        (true, false) => kind,
-        (true, true) => kind | LEAN_PID,
+    if !lean {
+        return FULL;
     }
+    kind | if pid { LEAN_PID } else { 0 } | if sensed { LEAN_SENSED } else { 0 }
 }
 
 /// Runs `block` (1..=R::WIDTH scenarios of one schedule, damper model and
@@ -728,7 +738,7 @@ pub fn run<
     let mut mount = MountConsts::<R>::gather(|l| &lane(l).mount);
     // A lean block's damper model as a constant (lean_kind checked it), so
     // every stage's model dispatch folds away.
-    match LEAN & !LEAN_PID {
+    match LEAN & !(LEAN_PID | LEAN_SENSED) {
         LEAN_VISCOUS => mount.damper.kind = DamperKind::Viscous,
         LEAN_BINGHAM => mount.damper.kind = DamperKind::Bingham,
         _ => {}
@@ -747,13 +757,15 @@ pub fn run<
     let bouc_wen =
         N == crate::model::STATE_LEN && matches!(mount.damper.kind, DamperKind::BoucWen(_));
     let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
-    let needs_a2 = !lean && block.iter().any(|s| s.controller.needs_acceleration());
+    // A lean block without LEAN_SENSED has no delay, noise or a2 (lean_kind).
+    let sensed = !lean || LEAN & LEAN_SENSED != 0;
+    let needs_a2 = sensed && block.iter().any(|s| s.controller.needs_acceleration());
     // The delay line: one measurement per step.
-    let delay = if lean { 0 } else { s0.controller.delay_steps() };
+    let delay = if sensed { s0.controller.delay_steps() } else { 0 };
     let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
     let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
-    let noisy = !lean && sensors.iter().any(|s| s.0 > 0.0);
+    let noisy = sensed && sensors.iter().any(|s| s.0 > 0.0);
     let mut base = Base::<R>::new(lane, tables, per_step * BLOCK + 1);
     let one: &BaseTable = match tables {
         Some([t]) if ONE_TABLE => t,
@@ -825,12 +837,31 @@ pub fn run<
             let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
             // What the sensors see: the state, and m2's acceleration under the
             // command still held when the law reads it.
-            let (a2, f) = if needs_a2 {
-                let o =
-                    mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut scratch);
-                (o.a2, o.damper_force)
+            // (Only when the law or the delay line will read it: without a
+            // delay the measurement is read at sample steps alone.)
+            // Bingham's yield shape at this state is kept for the step's
+            // first stage (the same state under the new command).
+            let (a2, f, shape) = if needs_a2 && (delay > 0 || k >= next_sample) {
+                // (No closure: it would be compiled outside the lanes'
+                // target features.)
+                let shape = if mount.damper.kind == DamperKind::Bingham {
+                    Some(mount.damper.yield_shape(x[V2] - x[V1]))
+                } else {
+                    None
+                };
+                let o = mount.eval_in_at::<N, SPRING>(
+                    &x,
+                    z0,
+                    v0,
+                    cmd,
+                    kcmd,
+                    force_at(j),
+                    shape,
+                    &mut scratch,
+                );
+                (o.a2, o.damper_force, shape)
             } else {
-                (zero, zero)
+                (zero, zero, None)
             };
             let now = Measurement {
                 z0,
@@ -903,7 +934,8 @@ pub fn run<
                     x[BW_PHI] = zero;
                 }
             }
-            let out = mount.eval_in::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), &mut k1);
+            let out =
+                mount.eval_in_at::<N, SPRING>(&x, z0, v0, cmd, kcmd, force_at(j), shape, &mut k1);
             if !DEFER_SUMS && k >= first_metric_step {
                 acc.record(&Point {
                     z0,

@@ -341,6 +341,25 @@ impl<R: Real> MountConsts<R> {
         force: Option<R>,
         dx: &mut [R; N],
     ) -> Outputs<R> {
+        self.eval_in_at::<N, SPRING>(x, z0, v0, cmd, kcmd, force, None, dx)
+    }
+
+    /// [`Self::eval_in`] with the damper's [`DamperConsts::yield_shape`] at
+    /// this state given (`shape`, Bingham: the same value, so the same
+    /// bits), for a second evaluation at one state under another command.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn eval_in_at<const N: usize, const SPRING: bool>(
+        &self,
+        x: &[R; N],
+        z0: R,
+        v0: R,
+        cmd: R,
+        kcmd: R,
+        force: Option<R>,
+        shape: Option<R>,
+        dx: &mut [R; N],
+    ) -> Outputs<R> {
         let p = &self.plant;
         let s1 = x[Z1] - z0;
         let r1 = x[V1] - v0;
@@ -351,7 +370,7 @@ impl<R: Real> MountConsts<R> {
         let effective_cmd = self.damper.effective_command(x, cmd);
         let fd = self
             .damper
-            .force_and_deriv::<N>(s2, r2, x, cmd, effective_cmd, dx);
+            .force_and_deriv_at::<N>(s2, r2, x, cmd, effective_cmd, shape, dx);
         let lifted2 = s2.gt(p.delta2);
         let spring = if SPRING { self.spring.as_ref() } else { None };
         let (stiffness, spring_force) = match spring {

@@ -126,16 +126,21 @@ impl ModelLaw {
     }
 
     /// Whether a sample reads the damper's force or a2 (one more
-    /// derivative evaluation per step).
+    /// derivative evaluation per step): lqg's estimator reads both; on an
+    /// MR damper the on/off rules and Lyapunov's test read the force, but a
+    /// force-tracking law's command is the inverse model's, from the desired
+    /// force and the measured stroke and rate alone (`ModelConsts::command`
+    /// selects it over the on/off rule in every tracking lane, so the force
+    /// is never read there: not measuring it keeps every bit).
     pub fn needs_force(&self, viscous: bool) -> bool {
-        let lqg = matches!(
-            self,
+        match self {
             ModelLaw::ClippedOptimal {
-                estimator: Some(_),
-                ..
-            }
-        );
-        lqg || !viscous
+                estimator: Some(_), ..
+            } => true,
+            ModelLaw::ClippedOptimal { force_tracking, .. }
+            | ModelLaw::ModulatedFriction { force_tracking, .. } => !viscous && !force_tracking,
+            ModelLaw::Lyapunov { .. } => !viscous,
+        }
     }
 }
 
