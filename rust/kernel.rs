@@ -646,6 +646,33 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
     }
 }
 
+#[cfg(test)]
+thread_local! {
+    static MEASURE_ALWAYS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Tests: this thread's loops evaluate the measurement (m2's acceleration
+/// and the damper's force) at every step, whether a law reads it or not,
+/// and share nothing between it and the step's first stage — the loop as
+/// it was before it skipped those evaluations, to show that skipping them
+/// changes no bit.
+#[cfg(test)]
+pub(crate) fn set_measure_always(on: bool) {
+    MEASURE_ALWAYS.with(|c| c.set(on));
+}
+
+#[inline(always)]
+fn measure_always() -> bool {
+    #[cfg(test)]
+    {
+        MEASURE_ALWAYS.with(|c| c.get())
+    }
+    #[cfg(not(test))]
+    {
+        false
+    }
+}
+
 /// [`run`]'s `LEAN`: the full loop.
 pub const FULL: u8 = 0;
 /// [`run`]'s `LEAN`: a lean block of viscous dampers.
@@ -759,7 +786,11 @@ pub fn run<
     let first_metric_step = ((s0.t_start_metrics / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize;
     // A lean block without LEAN_SENSED has no delay, noise or a2 (lean_kind).
     let sensed = !lean || LEAN & LEAN_SENSED != 0;
-    let needs_a2 = sensed && block.iter().any(|s| s.controller.needs_acceleration());
+    // (Tests: evaluate the measurement at every step, as the loop did before
+    // it skipped the evaluations nobody reads; no bit may change.)
+    let always = sensed && measure_always();
+    let needs_a2 =
+        always || (sensed && block.iter().any(|s| s.controller.needs_acceleration()));
     // The delay line: one measurement per step.
     let delay = if sensed { s0.controller.delay_steps() } else { 0 };
     let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
@@ -841,10 +872,10 @@ pub fn run<
             // delay the measurement is read at sample steps alone.)
             // Bingham's yield shape at this state is kept for the step's
             // first stage (the same state under the new command).
-            let (a2, f, shape) = if needs_a2 && (delay > 0 || k >= next_sample) {
+            let (a2, f, shape) = if needs_a2 && (delay > 0 || k >= next_sample || always) {
                 // (No closure: it would be compiled outside the lanes'
                 // target features.)
-                let shape = if mount.damper.kind == DamperKind::Bingham {
+                let shape = if mount.damper.kind == DamperKind::Bingham && !always {
                     Some(mount.damper.yield_shape(x[V2] - x[V1]))
                 } else {
                     None
