@@ -1148,10 +1148,37 @@ mod lean_tests {
             kind_of(&p.clone().with("controller.rate_hz", 1000.0)),
             LEAN_VISCOUS | LEAN_PID
         );
+        // A delayed, noisy or a2 measurement: the lean loop with the
+        // measurement's machinery (LEAN_SENSED).
         for (what, q) in [
             ("delay", p.clone().with("controller.delay", 1e-3)),
             ("noise", p.clone().with("controller.sensor_noise_rms", 1e-5)),
             ("a2", p.clone().with_opt("controller.measure", "a2")),
+        ] {
+            assert_eq!(kind_of(&q), LEAN_VISCOUS | LEAN_PID | LEAN_SENSED, "{what}");
+            assert_eq!(
+                kind_of(&bingham(q)),
+                LEAN_BINGHAM | LEAN_PID | LEAN_SENSED,
+                "{what}"
+            );
+        }
+        for (what, q, want) in [
+            ("sh-add", "sh-add", LEAN_SENSED),
+            ("skyhook", "skyhook", 0),
+            ("lqr", "lqr", LEAN_SENSED),
+            ("lqr, force tracking", "lqr-ft", 0),
+            ("lqg", "lqg", LEAN_SENSED),
+            ("modulated friction", "mf", LEAN_SENSED),
+            ("modulated friction, force tracking", "mf-ft", 0),
+        ] {
+            assert_eq!(kind_of(&bingham(law(q))), LEAN_BINGHAM | want, "{what}");
+        }
+        // On the viscous damper only lqg (and sh-add) measure.
+        assert_eq!(kind_of(&law("lqr")), LEAN_VISCOUS);
+        assert_eq!(kind_of(&law("mf")), LEAN_VISCOUS);
+        assert_eq!(kind_of(&law("lqg")), LEAN_VISCOUS | LEAN_SENSED);
+        assert_eq!(kind_of(&law("sh-add")), LEAN_VISCOUS | LEAN_SENSED);
+        for (what, q) in [
             ("bouc-wen", p.clone().with_opt("damper.model", "bouc-wen")),
             (
                 "force",
@@ -1163,11 +1190,219 @@ mod lean_tests {
         ] {
             assert_eq!(kind_of(&q), FULL, "{what}");
         }
-        // One lane that is not lean makes the block full.
+        // One lane that is not lean makes the block full; one that is
+        // sensed makes it sensed.
         let a = Scenario::from_params(&p, 1).unwrap();
         let b = Scenario::from_params(&p.clone().with("controller.delay", 1e-3), 1).unwrap();
         assert_eq!(lean_kind(&[&a, &a]), LEAN_VISCOUS | LEAN_PID);
-        assert_eq!(lean_kind(&[&a, &b]), FULL);
+        assert_eq!(lean_kind(&[&a, &b]), LEAN_VISCOUS | LEAN_PID | LEAN_SENSED);
+    }
+
+    /// The study mix's laws beyond PID (benches/study_mix.rs), on the
+    /// reference plant for 0.25 s; native gains for an MR damper.
+    fn law(name: &str) -> Params {
+        use crate::lane_matrix_tests::optimal;
+        let p = reference().with("run.t_end", 0.25);
+        let semi = |p: Params, law: &str| {
+            p.with_opt("controller.law", law)
+                .with("controller.c_sky", 8e3)
+                .with("controller.c_ground", 4e3)
+        };
+        let mf = |p: Params| {
+            p.with_opt("controller.law", "modulated-friction")
+                .with("controller.g_n", 2e5)
+        };
+        let ft = |p: Params| p.with_opt("controller.force_tracking", "true");
+        match name {
+            "skyhook" => semi(p, "skyhook"),
+            "sh-add" => p
+                .with_opt("controller.law", "sh-add")
+                .with("controller.f_cross", 4.5),
+            "lqr" => optimal(p, "lqr"),
+            "lqr-ft" => ft(optimal(p, "lqr")),
+            "lqg" => optimal(p, "lqg").with("controller.rate_hz", 1000.0),
+            "lqg-delay" => optimal(p, "lqg")
+                .with("controller.rate_hz", 1000.0)
+                .with("controller.delay", 5e-4),
+            "mf" => mf(p),
+            "mf-ft" => ft(mf(p)),
+            "mf-ft-rdn" => ft(mf(p))
+                .with("controller.rate_hz", 1000.0)
+                .with("controller.delay", 1e-3)
+                .with("controller.sensor_noise_rms", 1e-5),
+            _ => unreachable!("{name}"),
+        }
+    }
+
+    /// PID on an MR damper's native command (A), as the study mix has it.
+    fn native_pid(kp: f64) -> Params {
+        pid(kp).with("controller.bias", 1.0)
+    }
+
+    /// The blocks of the study mix's Bingham rows that measure (delay,
+    /// noise, a2, the damper's force), and the force-tracking laws that no
+    /// longer do: 4 lanes of differing Bingham dampers.
+    fn sensed_blocks() -> Vec<(&'static str, Vec<Params>)> {
+        let rdn = |p: Params| {
+            p.with("controller.rate_hz", 1000.0)
+                .with("controller.delay", 1e-3)
+                .with("controller.sensor_noise_rms", 1e-5)
+        };
+        let cases: Vec<(&str, Params)> = vec![
+            ("pid 1 kHz, delay, noise", rdn(native_pid(500.0))),
+            (
+                "pid on a2",
+                native_pid(0.5).with_opt("controller.measure", "a2"),
+            ),
+            ("sh-add", law("sh-add")),
+            ("lqr", law("lqr")),
+            ("lqr, force tracking", law("lqr-ft")),
+            ("lqg 1 kHz", law("lqg")),
+            ("lqg 1 kHz, delay", law("lqg-delay")),
+            ("modulated friction", law("mf")),
+            ("modulated friction, force tracking", law("mf-ft")),
+            ("modulated friction, force tracking, rate, delay, noise", law("mf-ft-rdn")),
+        ];
+        cases
+            .into_iter()
+            .map(|(name, p)| {
+                let lanes = [400.0, 250.0, 600.0, 900.0]
+                    .iter()
+                    .map(|&g| bingham(p.clone()).with("damper.fy_gain", g))
+                    .collect();
+                (name, lanes)
+            })
+            .collect()
+    }
+
+    fn result_bits(r: &SimResult) -> Vec<u64> {
+        let mut v: Vec<u64> = r.metrics.iter().map(|x| x.to_bits()).collect();
+        v.extend([r.status as u64, r.diverged_at.to_bits(), r.steps]);
+        v
+    }
+
+    /// The new lean kinds (LEAN_SENSED, and the force-tracking blocks that
+    /// now run lean without it) give the width-1 bits in every ISA variant
+    /// and in their portable instance, and the full loop's.
+    #[test]
+    fn sensed_lean_blocks_equal_width_1_and_the_full_loop() {
+        use crate::real::Lanes;
+        const BS: u8 = LEAN_BINGHAM | LEAN_SENSED;
+        const BPS: u8 = LEAN_BINGHAM | LEAN_PID | LEAN_SENSED;
+        const B: u8 = LEAN_BINGHAM;
+        let mut kinds = Vec::new();
+        for (name, ps) in sensed_blocks() {
+            let scen: Vec<Scenario> = ps
+                .iter()
+                .map(|p| Scenario::from_params(p, 1).unwrap())
+                .collect();
+            let block: Vec<&Scenario> = scen.iter().collect();
+            let want: Vec<Vec<u64>> = ps
+                .iter()
+                .map(|p| result_bits(&simulate(p, 1, 0).unwrap()))
+                .collect();
+            let got_bits = |got: Vec<SimResult>| -> Vec<Vec<u64>> {
+                got.iter().map(result_bits).collect()
+            };
+            let kind = lean_kind(&block);
+            kinds.push(kind);
+            let table = BaseTable::new(block[0]).unwrap();
+            let tables = [&table];
+            for isa in [0, 1, 2] {
+                crate::lanes::set_isa_cap(isa);
+                let got = crate::lanes::run_block(&block, Some(&tables));
+                assert_eq!(got_bits(got), want, "{name}: run_block, isa {isa}");
+            }
+            crate::lanes::set_isa_cap(u8::MAX);
+            let t = Some(&tables[..]);
+            let full = run::<Lanes<8>, 4, true, false, true, { FULL }>(&block, t, None);
+            assert_eq!(got_bits(full), want, "{name}: full");
+            let lean = match kind {
+                BS => run::<Lanes<8>, 4, true, false, true, BS>(&block, t, None),
+                BPS => run::<Lanes<8>, 4, true, false, true, BPS>(&block, t, None),
+                B => run::<Lanes<8>, 4, true, false, true, B>(&block, t, None),
+                _ => unreachable!("{name}: lean kind {kind}"),
+            };
+            assert_eq!(got_bits(lean), want, "{name}: lean kind {kind}");
+        }
+        assert_eq!(
+            kinds,
+            [BPS, BPS, BS, BS, B, BS, BS, BS, B, BS],
+            "the blocks' lean kinds"
+        );
+    }
+
+    /// The loop evaluates the measurement only where it is read (at sample
+    /// steps when there is no delay; never for a force-tracking law on an
+    /// MR damper), and shares Bingham's yield shape between it and the
+    /// step's first stage: every result is the bits of evaluating it at
+    /// every step with nothing shared, at width 1 and in lane blocks, on
+    /// every damper model.
+    #[test]
+    fn skipped_measurements_change_no_bit() {
+        let mut blocks = sensed_blocks();
+        for (name, p) in [
+            ("viscous lqg 1 kHz", law("lqg")),
+            ("viscous sh-add", law("sh-add")),
+            ("viscous pid on a2", pid(300.0).with_opt("controller.measure", "a2")),
+            (
+                "bouc-wen lqg 1 kHz",
+                law("lqg").with_opt("damper.model", "bouc-wen"),
+            ),
+            (
+                "bouc-wen modulated friction, force tracking",
+                law("mf-ft").with_opt("damper.model", "bouc-wen"),
+            ),
+        ] {
+            blocks.push((name, vec![p.clone(), p]));
+        }
+        // (Lane i has seed 3 + i: its own noise and random phases.)
+        for (name, ps) in blocks {
+            let scen: Vec<Scenario> = ps
+                .iter()
+                .enumerate()
+                .map(|(i, p)| Scenario::from_params(p, 3 + i as u64).unwrap())
+                .collect();
+            let block: Vec<&Scenario> = scen.iter().collect();
+            let run_all = |always: bool| -> (Vec<Vec<u64>>, Vec<Vec<u64>>) {
+                set_measure_always(always);
+                let one = ps
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| result_bits(&simulate(p, 3 + i as u64, 0).unwrap()))
+                    .collect();
+                let lanes = crate::lanes::run_block(&block, None)
+                    .iter()
+                    .map(result_bits)
+                    .collect();
+                set_measure_always(false);
+                (one, lanes)
+            };
+            let (want, want_lanes) = run_all(true);
+            let (got, got_lanes) = run_all(false);
+            assert_eq!(got, want, "{name}: width 1");
+            assert_eq!(got_lanes, want, "{name}: lanes");
+            assert_eq!(want_lanes, want, "{name}: lanes, measured at every step");
+        }
+    }
+
+    #[test]
+    fn force_tracking_laws_on_an_mr_damper_do_not_measure_the_force() {
+        let needs = |p: &Params| {
+            Scenario::from_params(p, 1)
+                .unwrap()
+                .controller
+                .needs_acceleration()
+        };
+        assert!(!needs(&bingham(law("mf-ft"))));
+        assert!(!needs(&bingham(law("lqr-ft"))));
+        assert!(needs(&bingham(law("mf"))));
+        assert!(needs(&bingham(law("lqr"))));
+        // lqg's estimator reads a2 and the force, tracking or not.
+        assert!(needs(&bingham(law("lqg"))));
+        assert!(needs(&bingham(law("lqg").with_opt("controller.force_tracking", "true"))));
+        assert!(needs(&law("lqg")));
+        assert!(!needs(&law("lqr")));
     }
 
     /// Lean blocks (one shared table, every ISA variant, viscous and
