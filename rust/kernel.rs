@@ -1371,10 +1371,20 @@ mod lean_tests {
                     .enumerate()
                     .map(|(i, p)| result_bits(&simulate(p, 3 + i as u64, 0).unwrap()))
                     .collect();
-                let lanes = crate::lanes::run_block(&block, None)
+                let mut lanes: Vec<Vec<u64>> = crate::lanes::run_block(&block, None)
                     .iter()
                     .map(result_bits)
                     .collect();
+                // And with one shared table: the lean instances.
+                if block.iter().all(|s| s.disturbance == block[0].disturbance) {
+                    let table = BaseTable::new(block[0]).unwrap();
+                    let shared: Vec<Vec<u64>> = crate::lanes::run_block(&block, Some(&[&table]))
+                        .iter()
+                        .map(result_bits)
+                        .collect();
+                    assert_eq!(shared, lanes, "{name}: one table, always = {always}");
+                    lanes = shared;
+                }
                 set_measure_always(false);
                 (one, lanes)
             };
