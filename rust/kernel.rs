@@ -730,10 +730,15 @@ pub fn lean_kind(block: &[&Scenario]) -> u8 {
 /// = false: no lane has an MR spring (its code path compiled out). `LEAN`
 /// ([`LEAN_VISCOUS`], [`LEAN_BINGHAM`]; [`FULL`]: none of this): the block
 /// needs none of the step's optional machinery — no measurement delay,
-/// sensor noise, a2 measurement, force on m2, sub-steps or trace ([`lean`])
-/// — and its damper model is the one named, so those checks, and the
-/// damper's model dispatch at every stage, are compiled out (the operations
-/// that remain are the same, so are the bits).
+/// sensor noise, a2 measurement, force on m2, sub-steps or trace
+/// ([`lean_kind`]; with [`LEAN_SENSED`] the measurement's delay, noise and
+/// evaluation stay, as run-time checks) — and its damper model is the one
+/// named, so those checks, and the damper's model dispatch at every stage,
+/// are compiled out (the operations that remain are the same, so are the
+/// bits). In every instance the measurement's own evaluation of the mount
+/// (a2, the damper's force) runs only at steps whose measurement is read,
+/// and Bingham's yield shape it computes is reused by the step's first
+/// stage (the same state under the new command: the same value).
 #[inline(always)]
 pub fn run<
     R: Real,
