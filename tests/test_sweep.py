@@ -431,6 +431,66 @@ def test_failing_chunk_keeps_finished_parts(tmp_path, monkeypatch):
     )
 
 
+def test_one_worker_computes_the_next_chunk_while_a_part_is_written(tmp_path, monkeypatch):
+    """jobs = 1 (threads): the chunks run on a helper thread, one ahead, so a
+    part write (Parquet, digest, manifest fsync) overlaps the next chunk
+    (benches/README.md, "sweep(jobs=1) and its kernel"). Each part write waits
+    here until the next chunk has started: in this thread, one after the
+    other, it never would. The table is the jobs=2 one."""
+    import threading
+
+    real_batch, real_write = runner._batch, runner.write_parquet_atomic
+    cond = threading.Condition()
+    started: list[str] = []
+    overlapped: list[bool] = []
+
+    def batch(options, params, columns, seeds, arrays):
+        with cond:
+            started.append(threading.current_thread().name)
+            cond.notify_all()
+        return real_batch(options, params, columns, seeds, arrays)
+
+    def write(table, path):
+        k = len(overlapped) + 1  # this is part write k of 6
+        if k < 6:
+            with cond:
+                overlapped.append(cond.wait_for(lambda: len(started) > k, timeout=5))
+        else:
+            overlapped.append(True)
+        return real_write(table, path)
+
+    monkeypatch.setattr(runner, "_batch", batch)
+    monkeypatch.setattr(runner, "write_parquet_atomic", write)
+    out = run(tmp_path, config(), "j1", chunk_size=3, jobs=1)
+    assert overlapped == [True] * 6
+    assert threading.main_thread().name not in started
+    monkeypatch.setattr(runner, "_batch", real_batch)
+    monkeypatch.setattr(runner, "write_parquet_atomic", real_write)
+    ref = run(tmp_path, config(), "j2", chunk_size=3, jobs=2)
+    pd.testing.assert_frame_equal(read_results(out), read_results(ref), check_exact=True)
+
+
+def test_one_worker_failure_in_the_chunk_ahead_writes_nothing_after_it(tmp_path, monkeypatch):
+    """The chunk dispatched ahead of a failing one never becomes a part, and the
+    manifest counts exactly the parts written before the failure."""
+    real = runner._batch
+
+    def batch(options, params, columns, seeds, arrays):
+        if columns["controller.kp"][0] == 1e5:  # chunk 2 of 6 (ids 6..8)
+            raise RuntimeError("injected failure")
+        return real(options, params, columns, seeds, arrays)
+
+    monkeypatch.setattr(runner, "_batch", batch)
+    with pytest.raises(runner.ChunkError, match="injected failure") as e:
+        run(tmp_path, config(), chunk_size=3, jobs=1)
+    assert e.value.index == 2
+    out = tmp_path / "out"
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["status"] == "failed" and m["chunks"]["done"] == 2
+    assert sorted(m["parts"]) == ["part-00000.parquet", "part-00001.parquet"]
+    assert sorted(p.name for p in (out / "scenarios").iterdir()) == sorted(m["parts"])
+
+
 # ---------------------------------------------------------------- examples and docs
 
 

@@ -18,12 +18,13 @@ Each scenario depends only on its own parameters and seed (see
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import os
 import sys
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -254,7 +255,11 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         return lambda: joblib.Parallel(n_jobs=n_jobs, pre_dispatch="2*n_jobs", **kw)
 
     if backend == "threads":
-        yield make(jobs, "threading")
+        # One worker: joblib would run the chunks in this thread, one after the
+        # other with their part writes (Parquet, digest, manifest with its
+        # fsync); a helper thread runs them instead, one chunk ahead, so the
+        # writes overlap the next chunk (see _one_worker).
+        yield (lambda: _one_worker) if jobs == 1 else make(jobs, "threading")
         return
     if backend == "loky":
         # Every loky worker watches this process from its start (not only from
@@ -317,6 +322,65 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         # its __del__ would try again on a closed loop (a traceback at exit).
         with contextlib.suppress(Exception):
             client.status = "closed"
+
+
+#: Chunks handed to the helper thread of _one_worker ahead of the one being
+#: written (joblib's pre_dispatch = "2*n_jobs" at jobs = 1).
+ONE_WORKER_AHEAD = 2
+
+
+def _one_worker(tasks: Iterable[Any]) -> Iterator[Any]:
+    """``jobs = 1`` on the threads backend: the tasks (joblib ``delayed``
+    triples) run one at a time, in order, on one helper thread (a daemon, as
+    joblib's threads are), at most ``ONE_WORKER_AHEAD`` dispatched and not yet
+    taken; results are yielded here in that order. So the chunk after the one
+    being written is computing meanwhile: writing a part (a few ms, and the
+    manifest's fsync every ``MANIFEST_INTERVAL``) no longer adds to the run's
+    wall clock. A task's exception is raised here; closing the generator
+    (an interruption, a failure) drops the tasks not yet started, and the one
+    running finishes in the background, unwritten, as with joblib's threads.
+    The core call releases the GIL, so the helper computes while this thread
+    waits or writes; the results are those of any other worker count."""
+    import queue
+    import threading
+
+    todo: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    done: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
+    stop = threading.Event()
+
+    def work() -> None:
+        while (task := todo.get()) is not None and not stop.is_set():
+            fn, args, kwargs = task
+            try:
+                out = (True, fn(*args, **kwargs))
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
+                out = (False, exc)
+            done.put(out)
+            del out, task
+
+    it = iter(tasks)
+    helper = threading.Thread(target=work, name="mrsweep-chunks", daemon=True)
+    helper.start()
+    ahead = 0
+    try:
+        for task in itertools.islice(it, ONE_WORKER_AHEAD):
+            todo.put(task)
+            ahead += 1
+        while ahead:
+            ok, value = done.get()
+            ahead -= 1
+            if not ok:
+                raise value
+            task = next(it, None)
+            if task is not None:  # dispatched before this one is written
+                todo.put(task)
+                ahead += 1
+            del task
+            yield value
+            del value
+    finally:
+        stop.set()
+        todo.put(None)
 
 
 def _ignore_terminal_signals() -> None:
