@@ -66,6 +66,10 @@ BACKENDS: tuple[str, ...] = ("threads", "loky", "dask")
 TARGET_CHUNK_STEPS = 50_000_000
 #: ... but every worker should get at least this many chunks (load balance).
 MIN_CHUNKS_PER_WORKER = 4
+#: ... and a run of one worker at least this many: nothing to balance, but two
+#: chunks are the fewest that let a part write overlap a computation
+#: (_OneWorker), and every part costs its fixed few ms to write.
+MIN_CHUNKS_ONE_WORKER = 2
 #: ... and no chunk holds more scenarios than this (memory per chunk in flight).
 MAX_CHUNK_SIZE = 4_992
 #: Chunks of 16 scenarios or more are a multiple of this: the widest lane block
@@ -198,10 +202,12 @@ def _steps_per_scenario(cfg: Config) -> float:
 
 def default_chunk_size(cfg: Config, jobs: int) -> int:
     """Scenarios per chunk: about ``TARGET_CHUNK_STEPS`` RK4 steps, at least
-    ``MIN_CHUNKS_PER_WORKER`` chunks per worker, at most ``MAX_CHUNK_SIZE``;
+    ``MIN_CHUNKS_PER_WORKER`` chunks per worker (``MIN_CHUNKS_ONE_WORKER`` for
+    one), at most ``MAX_CHUNK_SIZE``;
     then, for a grid, whole replicate groups (see :func:`_replicate_groups`)."""
     by_work = TARGET_CHUNK_STEPS / _steps_per_scenario(cfg)
-    by_balance = cfg.n_scenarios / (MIN_CHUNKS_PER_WORKER * max(jobs, 1))
+    per_worker = MIN_CHUNKS_PER_WORKER if jobs > 1 else MIN_CHUNKS_ONE_WORKER
+    by_balance = cfg.n_scenarios / (per_worker * max(jobs, 1))
     size = max(1, int(min(by_work, by_balance, MAX_CHUNK_SIZE)))
     if size < LANE_BLOCK:
         return size
@@ -258,8 +264,8 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
         # One worker: joblib would run the chunks in this thread, one after the
         # other with their part writes (Parquet, digest, manifest with its
         # fsync); a helper thread runs them instead, one chunk ahead, so the
-        # writes overlap the next chunk (see _one_worker).
-        yield (lambda: _one_worker) if jobs == 1 else make(jobs, "threading")
+        # writes overlap the next chunk (see _OneWorker).
+        yield (lambda: _OneWorker) if jobs == 1 else make(jobs, "threading")
         return
     if backend == "loky":
         # Every loky worker watches this process from its start (not only from
@@ -324,63 +330,79 @@ def _parallel(backend: str, jobs: int, scheduler: str | None, n_tasks: int) -> I
             client.status = "closed"
 
 
-#: Chunks handed to the helper thread of _one_worker ahead of the one being
+#: Chunks handed to the helper thread of _OneWorker ahead of the one being
 #: written (joblib's pre_dispatch = "2*n_jobs" at jobs = 1).
 ONE_WORKER_AHEAD = 2
 
 
-def _one_worker(tasks: Iterable[Any]) -> Iterator[Any]:
+class _OneWorker:
     """``jobs = 1`` on the threads backend: the tasks (joblib ``delayed``
     triples) run one at a time, in order, on one helper thread (a daemon, as
     joblib's threads are), at most ``ONE_WORKER_AHEAD`` dispatched and not yet
-    taken; results are yielded here in that order. So the chunk after the one
-    being written is computing meanwhile: writing a part (a few ms, and the
-    manifest's fsync every ``MANIFEST_INTERVAL``) no longer adds to the run's
-    wall clock. A task's exception is raised here; closing the generator
-    (an interruption, a failure) drops the tasks not yet started, and the one
-    running finishes in the background, unwritten, as with joblib's threads.
-    The core call releases the GIL, so the helper computes while this thread
-    waits or writes; the results are those of any other worker count."""
-    import queue
-    import threading
+    taken; iterating yields their results in that order. The first are
+    dispatched on construction, so they compute while the caller writes the
+    manifest's "running" state, and each next one is dispatched before the
+    result before it is handed out, so it computes while that part is written:
+    the part writes (Parquet, digest, the manifest's fsync) no longer add to
+    the run's wall clock (benches/README.md, "sweep(jobs=1) and its kernel").
+    A task's exception is raised to the caller; ``close`` (an interruption, a
+    failure) drops the tasks not yet started, and the one running finishes in
+    the background, unwritten, as with joblib's threads. The core call
+    releases the GIL, so the helper computes while the caller waits or writes;
+    the results are those of any other worker count."""
 
-    todo: queue.SimpleQueue[Any] = queue.SimpleQueue()
-    done: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
-    stop = threading.Event()
+    def __init__(self, tasks: Iterable[Any]) -> None:
+        import queue
+        import threading
 
-    def work() -> None:
-        while (task := todo.get()) is not None and not stop.is_set():
+        self._tasks = iter(tasks)
+        self._todo: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._done: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._ahead = 0
+        threading.Thread(target=self._work, name="mrsweep-chunks", daemon=True).start()
+        try:
+            for task in itertools.islice(self._tasks, ONE_WORKER_AHEAD):
+                self._put(task)
+        except BaseException:
+            self.close()
+            raise
+
+    def _work(self) -> None:
+        while (task := self._todo.get()) is not None and not self._stop.is_set():
             fn, args, kwargs = task
             try:
                 out = (True, fn(*args, **kwargs))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
                 out = (False, exc)
-            done.put(out)
+            self._done.put(out)
             del out, task
 
-    it = iter(tasks)
-    helper = threading.Thread(target=work, name="mrsweep-chunks", daemon=True)
-    helper.start()
-    ahead = 0
-    try:
-        for task in itertools.islice(it, ONE_WORKER_AHEAD):
-            todo.put(task)
-            ahead += 1
-        while ahead:
-            ok, value = done.get()
-            ahead -= 1
-            if not ok:
-                raise value
-            task = next(it, None)
-            if task is not None:  # dispatched before this one is written
-                todo.put(task)
-                ahead += 1
-            del task
-            yield value
-            del value
-    finally:
-        stop.set()
-        todo.put(None)
+    def _put(self, task: Any) -> None:
+        self._todo.put(task)
+        self._ahead += 1
+
+    def __iter__(self) -> _OneWorker:
+        return self
+
+    def __next__(self) -> Any:
+        if not self._ahead:
+            self.close()
+            raise StopIteration
+        ok, value = self._done.get()  # a stop signal interrupts the wait
+        self._ahead -= 1
+        if not ok:
+            self.close()
+            raise value
+        task = next(self._tasks, None)
+        if task is not None:  # dispatched before this result is written
+            self._put(task)
+        return value
+
+    def close(self) -> None:
+        if not self._stop.is_set():
+            self._stop.set()
+            self._todo.put(None)
 
 
 def _ignore_terminal_signals() -> None:
@@ -598,11 +620,14 @@ def _sweep_locked(
             warnings_=run_warnings,
         )
     session = _Session(cfg, root, plan, builder, manifest)
+    session.begin(done)
     try:
-        session.start(done)
         pending = (i for i in range(n_chunks) if i not in done)
         if len(done) < n_chunks:
+            # Writes the "running" manifest once the first chunks are dispatched.
             _run_pending(session, pending, n_chunks - len(done), backend, jobs, scheduler, progress)
+        else:
+            session.record("running")
         _write_traces(cfg, root, manifest)
     except KeyboardInterrupt:
         session.finish("interrupted")
@@ -658,7 +683,10 @@ class _Session:
     #: write's duration when the manifest (its part hashes) has grown large.
     interval: float = MANIFEST_INTERVAL
 
-    def start(self, done: set[int]) -> None:
+    def begin(self, done: set[int]) -> None:
+        """This session's counts and manifest fields (written by the first
+        ``record``: "running" once the first chunks are dispatched, or the
+        final state if the session ends before that)."""
         self.chunks = len(done)
         self.done = sum(self.plan[i][1] - self.plan[i][0] for i in done)
         m = self.manifest.data
@@ -666,7 +694,6 @@ class _Session:
         t = m.setdefault("timings", {})
         t.setdefault("started", now_iso())
         t.update(session_started=now_iso(), finished=None)
-        self.record("running")
 
     def record(self, status: str | None = None, *, final: bool = False) -> None:
         wall = time.perf_counter() - self.t0
@@ -761,6 +788,8 @@ def _run_pending(
     ):
         results = parallel()(tasks())
         try:
+            # The first chunks compute meanwhile (the manifest's fsync is ms).
+            session.record("running")
             for index, out in results:
                 bar.update(session.write_part(index, inflight.pop(index), out))
                 del out
