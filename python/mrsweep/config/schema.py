@@ -182,7 +182,14 @@ def sub_table(section: str, table: str) -> dict[str, Spec]:
 def specs(section: str, selected: str | None = None) -> dict[str, Any]:
     """Specs of a section's top-level keys that apply when its selector has
     the value ``selected`` (all keys of a section without a selector).
-    Sub-tables and arrays of tables map to None: their caller parses them."""
+    Sub-tables and arrays of tables map to None: their caller parses them.
+    A fresh dict of the section's table, worked out once (the schema is fixed;
+    a config load asks for every section)."""
+    return dict(_specs(section, selected))
+
+
+@cache
+def _specs(section: str, selected: str | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k in _top(section):
         if k.only and selected not in k.only:
