@@ -17,6 +17,8 @@ Each round runs, one after the other in fresh processes:
                              METRIC_NAMES), standards off: the baseline's work
   c-ref-1t                   the C reference, one thread (MRSWEEP_PERF_REFERENCE)
   sweep-j1                   mrsweep.sweep(bench case, jobs=1) end to end (new only)
+  sweep-j1-fixed[-cpu]-ms    its fixed costs alone: sweep minus kernel at 10 steps a
+                             scenario (median of 5; wall clock, and CPU time)
 and, for --paper-rounds of the rounds, `mrsweep run examples/paper.toml -j 2`
 with the new and the baseline build (the baseline's own copy of paper.toml
 when the baseline tree is given by --baseline-repo, else this one), wall
@@ -66,7 +68,7 @@ print(json.dumps({{"sps": n / min(wall), "cpu_sps": n / min(cpu)}}))
 """
 
 SWEEP = r"""
-import json, sys, tempfile, time
+import json, statistics, sys, tempfile, time
 sys.path.insert(0, {benches!r})
 import peers, mrsweep
 top = peers.bench_toml({steps})
@@ -84,8 +86,22 @@ for _ in range(2):
         mrsweep.sweep(top, output=d + "/out", jobs=1, progress=False)
         sw.append(time.perf_counter() - t); sc.append(time.process_time() - c)
 n = cfg.n_scenarios * {steps}
+# The sweep's fixed costs beyond its kernel (config, parts, manifest), alone:
+# the same sweep and kernel cut to 10 steps a scenario, best of 5 each (ms).
+top10 = peers.bench_toml(10)
+cfg10, _ = peers.load_bench(10)
+run10 = peers.kernel_runner(cfg10, cfg10.n_scenarios)
+fw, fc = [], []
+for _ in range(5):
+    t = time.perf_counter(); c = time.process_time(); run10()
+    k = (time.perf_counter() - t, time.process_time() - c)
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter(); c = time.process_time()
+        mrsweep.sweep(top10, output=d + "/out", jobs=1, progress=False)
+        fw.append(time.perf_counter() - t - k[0]); fc.append(time.process_time() - c - k[1])
 print(json.dumps({{"sps": n / min(sw), "kernel_sps": n / min(kw),
-                  "cpu_sps": n / min(sc), "kernel_cpu_sps": n / min(kc)}}))
+                  "cpu_sps": n / min(sc), "kernel_cpu_sps": n / min(kc),
+                  "fixed_ms": 1e3 * statistics.median(fw), "fixed_cpu_ms": 1e3 * statistics.median(fc)}}))
 """
 
 
@@ -260,6 +276,8 @@ def main() -> int:
         add("sweep-j1-kernel", s["kernel_sps"])
         add("sweep-j1-cpu", s["cpu_sps"])
         add("sweep-j1-kernel-cpu", s["kernel_cpu_sps"])
+        add("sweep-j1-fixed-ms", s["fixed_ms"])
+        add("sweep-j1-fixed-cpu-ms", s["fixed_cpu_ms"])
         if r < a.paper_rounds:
             for name, py in (("new", new_py), ("base", a.baseline_python)):
                 wall, cpu = paper_seconds(py, base_paper)
@@ -281,8 +299,8 @@ def main() -> int:
     print("| figure | median | per-round range |")
     print("|---|---:|---|")
     for n, v in rows.items():
-        unit = "s" if n.endswith("-s") else "M steps/s"
-        scale = 1.0 if unit == "s" else 1e-6
+        unit = "s" if n.endswith("-s") else "ms" if n.endswith("-ms") else "M steps/s"
+        scale = 1e-6 if unit == "M steps/s" else 1.0
         print(f"| {n} | {med[n] * scale:.3g} {unit} | {min(v) * scale:.3g}–{max(v) * scale:.3g} |")
 
     def ratio(num: str, den: str, invert: bool = False) -> str:
