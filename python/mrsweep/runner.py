@@ -4,11 +4,13 @@ The scenarios are split into chunks (``Config.chunks``, never spanning two
 cases); each chunk is one call of ``_core.run_batch``, which runs it with the
 GIL released and returns one numpy column per metric. joblib runs the chunks on
 a thread pool (default: the GIL is released, so threads scale), on loky worker
-processes, or on a Dask cluster through joblib's Dask backend. Results come back
-as they finish (``return_as="generator_unordered"``); the parent process turns
-each into an Arrow table and writes ``scenarios/part-NNNNN.parquet`` (temporary
-name, then :func:`os.replace`), so memory stays flat however many scenarios run
-and a crash never leaves a half-written part.
+processes, or on a Dask cluster through joblib's Dask backend (one worker on
+threads: a helper thread of its own, one chunk ahead, see ``_OneWorker``).
+Results come back as they finish (``return_as="generator_unordered"``); the
+parent process turns each into an Arrow table and writes
+``scenarios/part-NNNNN.parquet`` (temporary name, then :func:`os.replace`), so
+memory stays flat however many scenarios run and a crash never leaves a
+half-written part.
 
 Each scenario depends only on its own parameters and seed (see
 :mod:`mrsweep.grid`), so the table is bit-identical whatever ``jobs``,
