@@ -89,3 +89,39 @@ def test_part_write_checked(benchmark, part_table, tmp_path):
 
     digest = benchmark(write_parquet_atomic, part_table, tmp_path / "p.parquet")
     assert digest.startswith("blake2b-128:")
+
+
+@pytest.fixture(scope="module")
+def bench_case_10_steps():
+    """benches/bench.toml (2,000 scenarios) cut to 10 steps a scenario: the
+    sweep's fixed costs beyond its kernel, nearly alone (benches/README.md,
+    "sweep(jobs=1) and its kernel")."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import peers
+
+    cfg, _ = peers.load_bench(10)
+    return peers.bench_toml(10), cfg, peers.kernel_runner(cfg, cfg.n_scenarios)
+
+
+@pytest.mark.benchmark(group="sweep-fixed")
+def test_bench_case_sweep_jobs1_10_steps(benchmark, bench_case_10_steps, tmp_path):
+    """sweep(jobs=1) end to end; compare with the kernel row below."""
+    top, _, _ = bench_case_10_steps
+    counter = itertools.count()
+
+    def run():
+        return mrsweep.sweep(top, output=tmp_path / f"run{next(counter)}", jobs=1, progress=False)
+
+    out = benchmark.pedantic(run, rounds=9, iterations=1, warmup_rounds=1)
+    assert len(mrsweep.read_results(out)) == 2_000
+
+
+@pytest.mark.benchmark(group="sweep-fixed")
+def test_bench_case_kernel_10_steps(benchmark, bench_case_10_steps):
+    """The same scenarios in one _core.run_batch call."""
+    _, _, run = bench_case_10_steps
+    out = benchmark.pedantic(run, rounds=9, iterations=1, warmup_rounds=1)
+    assert len(out["status"]) == 2_000
