@@ -101,7 +101,8 @@ for _ in range(5):
         fw.append(time.perf_counter() - t - k[0]); fc.append(time.process_time() - c - k[1])
 print(json.dumps({{"sps": n / min(sw), "kernel_sps": n / min(kw),
                   "cpu_sps": n / min(sc), "kernel_cpu_sps": n / min(kc),
-                  "fixed_ms": 1e3 * statistics.median(fw), "fixed_cpu_ms": 1e3 * statistics.median(fc)}}))
+                  "fixed_ms": 1e3 * statistics.median(fw),
+                  "fixed_cpu_ms": 1e3 * statistics.median(fc)}}))
 """
 
 
