@@ -343,8 +343,8 @@ class _OneWorker:
     joblib's threads are), at most ``ONE_WORKER_AHEAD`` dispatched and not yet
     taken; iterating yields their results in that order. The first are
     dispatched on construction, so they compute while the caller writes the
-    manifest's "running" state, and each next one is dispatched before the
-    result before it is handed out, so it computes while that part is written:
+    manifest's "running" state, and each further one is dispatched before a
+    result is handed out, so it computes while that result's part is written:
     the part writes (Parquet, digest, the manifest's fsync) no longer add to
     the run's wall clock (benches/README.md, "sweep(jobs=1) and its kernel").
     A task's exception is raised to the caller; ``close`` (an interruption, a
