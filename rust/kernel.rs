@@ -571,24 +571,7 @@ impl<R: Real> Deferred<R> {
         // The filters run from t = 0 (their transient is over when the
         // window opens), the sums from `first`.
         let needs = self.needs;
-        let at = first.saturating_sub(self.from).min(len);
-        // Every column (and no demodulation): f1's, v_band's and a_wd's
-        // sums are taken in the filters' passes, one pass fewer.
-        let fused = standards && acc.fusable();
-        if fused {
-            let mut sums = acc.band_sums();
-            filters.run_summing(
-                &self.a2[..len],
-                &self.v2[..len],
-                &self.f1[..len],
-                at,
-                &mut self.a_wk[..len],
-                &mut self.a_wd[..len],
-                &mut self.v_band[..len],
-                &mut sums,
-            );
-            acc.set_band_sums(sums);
-        } else if standards && needs.filters() {
+        if standards && needs.filters() {
             let want = FilterSet {
                 wk: needs.wk || needs.mtvv,
                 wd: needs.wd,
@@ -603,6 +586,7 @@ impl<R: Real> Deferred<R> {
                 &mut self.v_band[..len],
             );
         }
+        let at = first.saturating_sub(self.from).min(len);
         if SUMS {
             if needs.power {
                 for i in at..len {
@@ -622,8 +606,8 @@ impl<R: Real> Deferred<R> {
                 lifted: &self.lifted[at..len],
             });
         }
-        if fused || needs.f1 || needs.demod || needs.filters() {
-            let b = StandardsBlock {
+        if needs.f1 || needs.demod || needs.filters() {
+            acc.record_standards_block(&StandardsBlock {
                 f1: &self.f1[at..len],
                 force: &self.force[at..len],
                 force_q: &self.force_q[at..len],
@@ -631,12 +615,7 @@ impl<R: Real> Deferred<R> {
                 a_wd: &self.a_wd[at..len],
                 v_band: &self.v_band[at..len],
                 step: (self.from + at) as f64,
-            };
-            if fused {
-                acc.record_wk_block(&b);
-            } else {
-                acc.record_standards_block(&b);
-            }
+            });
         }
         self.from += len;
         self.len = 0;

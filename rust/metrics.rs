@@ -544,35 +544,6 @@ impl<R: Real> Accumulator<R> {
         self.std.record_block(b);
     }
 
-    /// Every sum of the force and standards' metrics runs and none
-    /// demodulates (no lane has a single-tone force): then f1's, v_band's
-    /// and a_wd's sums are taken in the filters' passes
-    /// ([`crate::weighting::Filters::run_summing`]: [`Self::band_sums`] out,
-    /// [`Self::set_band_sums`] back), the rest by [`Self::record_wk_block`].
-    pub fn fusable(&self) -> bool {
-        let n = self.needs;
-        n.f1 && n.v_band && n.wd && n.wk && n.mtvv && !self.std.demod
-    }
-
-    /// [Σ f1², max |f1|, Σ v_band², Σ a_wd²] so far.
-    pub fn band_sums(&self) -> [R; 4] {
-        let s = &self.std;
-        [s.f1_sq, s.f1_peak, s.v_band_sq, s.wd_sq]
-    }
-
-    /// Puts back what [`Self::band_sums`] gave, with points added.
-    pub fn set_band_sums(&mut self, v: [R; 4]) {
-        let s = &mut self.std;
-        [s.f1_sq, s.f1_peak, s.v_band_sq, s.wd_sq] = v;
-    }
-
-    /// Consecutive points of the Wk sums and the MTVV's window alone (the
-    /// rest of [`Self::record_standards_block`] when [`Self::fusable`]).
-    #[inline(always)]
-    pub fn record_wk_block(&mut self, b: &StandardsBlock<R>) {
-        self.std.wk_pass(b);
-    }
-
     /// Lane l's sums.
     pub fn lane(&self, l: usize) -> Metrics {
         let (st, s) = (&self.std, &self.sums);
@@ -675,72 +646,7 @@ impl<R: Real> Group<R> for PowerSums<R> {
     }
 }
 
-/// The Wk sums and the MTVV's running window, in registers for a pass.
-#[derive(Clone, Copy)]
-struct WkRun<R: Real> {
-    wk_sq: R,
-    wk_4: R,
-    wk_peak: R,
-    ring_sum: R,
-    ring_max: R,
-}
-
-impl<R: Real> WkRun<R> {
-    /// One a_wk: its sums, and the window's (`MAX`: the window is full).
-    #[inline(always)]
-    fn at<const MAX: bool>(&mut self, a_wk: R, slot: &mut R) {
-        let wk2 = a_wk * a_wk;
-        self.wk_sq = self.wk_sq + wk2;
-        self.wk_4 = wk2.mul_add(wk2, self.wk_4);
-        self.wk_peak = peak(self.wk_peak, a_wk.abs());
-        let old = *slot;
-        *slot = wk2;
-        self.ring_sum = (self.ring_sum + wk2) - old;
-        if MAX {
-            self.ring_max = peak(self.ring_max, self.ring_sum);
-        }
-    }
-}
-
 impl<R: Real> Standards<R> {
-    /// The Wk sums and the MTVV's running sum of the last ring.len()
-    /// squares, through the ring in runs that do not wrap, each run split
-    /// where the window first fills (its maximum is taken from there on):
-    /// no per-point test of the window in the loop.
-    #[inline(always)]
-    fn wk_pass(&mut self, b: &StandardsBlock<R>) {
-        let n = b.a_wk.len();
-        let wk = &b.a_wk[..n];
-        let mut w = WkRun {
-            wk_sq: self.wk_sq,
-            wk_4: self.wk_4,
-            wk_peak: self.wk_peak,
-            ring_sum: self.ring_sum,
-            ring_max: self.ring_max,
-        };
-        let len = self.ring.len();
-        let mut i = 0;
-        while i < n {
-            let at = self.ring_at;
-            let run = (n - i).min(len - at);
-            // The window is full from the point j with ring_filled + j + 1 >= len.
-            let full_from = (len - 1).saturating_sub(self.ring_filled).min(run);
-            let ring = &mut self.ring[at..at + run];
-            let wk = &wk[i..i + run];
-            for j in 0..full_from {
-                w.at::<false>(wk[j], &mut ring[j]);
-            }
-            for j in full_from..run {
-                w.at::<true>(wk[j], &mut ring[j]);
-            }
-            self.ring_filled += run;
-            self.ring_at = if at + run == len { 0 } else { at + run };
-            i += run;
-        }
-        (self.wk_sq, self.wk_4, self.wk_peak) = (w.wk_sq, w.wk_4, w.wk_peak);
-        (self.ring_sum, self.ring_max) = (w.ring_sum, w.ring_max);
-    }
-
     #[inline(always)]
     fn record_block(&mut self, b: &StandardsBlock<R>) {
         let n = b.f1.len();
@@ -810,7 +716,35 @@ impl<R: Real> Standards<R> {
             (self.wk_sq, self.wk_4, self.wk_peak) = (wk_sq, wk_4, wk_peak);
             return;
         }
-        self.wk_pass(b);
+        let (mut wk_sq, mut wk_4, mut wk_peak) = (self.wk_sq, self.wk_4, self.wk_peak);
+        let (mut ring_sum, mut ring_max) = (self.ring_sum, self.ring_max);
+        let len = self.ring.len();
+        // The running sum of the last ring.len() squares, through the ring
+        // in runs that do not wrap; its maximum from the first full window.
+        let mut i = 0;
+        while i < n {
+            let at = self.ring_at;
+            let run = (n - i).min(len - at);
+            let ring = &mut self.ring[at..at + run];
+            let full = self.ring_filled >= len;
+            for (j, &a_wk) in wk[i..i + run].iter().enumerate() {
+                let wk2 = a_wk * a_wk;
+                wk_sq = wk_sq + wk2;
+                wk_4 = wk2.mul_add(wk2, wk_4);
+                wk_peak = peak(wk_peak, a_wk.abs());
+                let old = ring[j];
+                ring[j] = wk2;
+                ring_sum = (ring_sum + wk2) - old;
+                if full || self.ring_filled + j + 1 >= len {
+                    ring_max = peak(ring_max, ring_sum);
+                }
+            }
+            self.ring_filled += run;
+            self.ring_at = if at + run == len { 0 } else { at + run };
+            i += run;
+        }
+        (self.wk_sq, self.wk_4, self.wk_peak) = (wk_sq, wk_4, wk_peak);
+        (self.ring_sum, self.ring_max) = (ring_sum, ring_max);
     }
 }
 
@@ -1048,62 +982,6 @@ mod tests {
             (acc.std.ring.len(), acc.std.wd_sq, acc.std.f1_sq),
             (1, 0.0, 0.0)
         );
-    }
-
-    #[test]
-    fn the_wk_pass_gives_the_point_by_point_bits_across_fill_and_wrap() {
-        // The Wk sums and the MTVV's running window over blocks of assorted
-        // lengths, with a short window (7 points) so blocks cross the point
-        // where it first fills and where the ring wraps: the bits of adding
-        // the points one by one in order (the operations written out here).
-        let len = 7;
-        let n = 120;
-        let wk: Vec<f64> = (0..n).map(|k| (0.37 * k as f64).sin() * 1e-2).collect();
-        let f1: Vec<f64> = (0..n).map(|k| (0.11 * k as f64).cos()).collect();
-        let (mut sq, mut q4, mut pk, mut rs, mut rm) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        let mut ring = vec![0.0; len];
-        for (k, &a) in wk.iter().enumerate() {
-            let w2 = a * a;
-            sq = sq + w2;
-            q4 = w2.mul_add(w2, q4);
-            pk = pk.peak(a.abs());
-            rs = (rs + w2) - ring[k % len];
-            ring[k % len] = w2;
-            if k + 1 >= len {
-                rm = rm.peak(rs);
-            }
-        }
-        let set = MetricSettings {
-            mtvv_len: len,
-            ..settings(&METRIC_NAMES, true)
-        };
-        {
-            let mut acc = Accumulator::<f64>::new(|_| set);
-            let mut from = 0;
-            for block in [1, 2, 3, 5, 7, 1, 13, 32, 32, 24] {
-                let to = (from + block).min(n);
-                let zero = vec![0.0; to - from];
-                let b = StandardsBlock {
-                    f1: &f1[from..to],
-                    force: &zero,
-                    force_q: &zero,
-                    a_wk: &wk[from..to],
-                    a_wd: &f1[from..to],
-                    v_band: &f1[from..to],
-                    step: from as f64,
-                };
-                acc.std.wk_pass(&b);
-                from = to;
-            }
-            assert_eq!(from, n);
-            let st = &acc.std;
-            let got = [st.wk_sq, st.wk_4, st.wk_peak, st.ring_sum, st.ring_max];
-            assert_eq!(
-                got.map(f64::to_bits),
-                [sq, q4, pk, rs, rm].map(f64::to_bits)
-            );
-            assert_eq!(st.ring_filled, n);
-        }
     }
 
     #[test]

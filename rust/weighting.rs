@@ -350,71 +350,6 @@ impl<R: Real> Filters<R> {
     }
 }
 
-impl<R: Real> Filters<R> {
-    /// [`Self::run`] with every output wanted, adding the points from `at`
-    /// on to the sums of the metric window in the passes that make them:
-    /// `sums` = [Σ f1², max |f1|, Σ v_band², Σ a_wd²] (f1 is no filter's
-    /// output; its sums ride in the velocity band's pass, which has
-    /// registers to spare). Each output, and each sum, sees the same
-    /// operations in the same order as `run` followed by a pass of its own
-    /// over the window's points: the same bits, one pass over the buffers
-    /// fewer (benches/README.md, "The every-column metric passes").
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    pub fn run_summing(
-        &mut self,
-        a2: &[R],
-        v2: &[R],
-        f1: &[R],
-        at: usize,
-        a_wk: &mut [R],
-        a_wd: &mut [R],
-        v_band: &mut [R],
-        sums: &mut [R; 4],
-    ) {
-        let n = a2.len();
-        let (a2, v2, f1) = (&a2[..n], &v2[..n], &f1[..n]);
-        let (a_wk, a_wd, v_band) = (&mut a_wk[..n], &mut a_wd[..n], &mut v_band[..n]);
-        let at = at.min(n);
-        let (mut hp, mut lp) = (self.band_hp, self.band_lp);
-        for i in 0..n {
-            a_wk[i] = lp.step(hp.step(a2[i]));
-        }
-        (self.band_hp, self.band_lp) = (hp, lp);
-        let (mut wk_t, mut wk_s, mut wd_t) = (self.wk_t, self.wk_s, self.wd_t);
-        for i in 0..at {
-            let band = a_wk[i];
-            a_wk[i] = wk_s.step(wk_t.step(band));
-            a_wd[i] = wd_t.step(band);
-        }
-        let mut wd_sq = sums[3];
-        for i in at..n {
-            let band = a_wk[i];
-            a_wk[i] = wk_s.step(wk_t.step(band));
-            let wd = wd_t.step(band);
-            a_wd[i] = wd;
-            wd_sq = wd.mul_add(wd, wd_sq);
-        }
-        sums[3] = wd_sq;
-        (self.wk_t, self.wk_s, self.wd_t) = (wk_t, wk_s, wd_t);
-        let (mut hp, mut lp) = (self.v_hp, self.v_lp);
-        for i in 0..at {
-            v_band[i] = lp.step(hp.step(v2[i]));
-        }
-        let (mut f1_sq, mut f1_peak, mut vb_sq) = (sums[0], sums[1], sums[2]);
-        for i in at..n {
-            let vb = lp.step(hp.step(v2[i]));
-            v_band[i] = vb;
-            vb_sq = vb.mul_add(vb, vb_sq);
-            let f = f1[i];
-            f1_sq = f.mul_add(f, f1_sq);
-            f1_peak = f1_peak.peak(f.abs());
-        }
-        (sums[0], sums[1], sums[2]) = (f1_sq, f1_peak, vb_sq);
-        (self.v_hp, self.v_lp) = (hp, lp);
-    }
-}
-
 /// Which outputs of [`Filters::run`] are wanted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FilterSet {
@@ -579,52 +514,6 @@ mod tests {
         }
         let got = outputs(none);
         assert!(got.0.iter().chain(&got.1).chain(&got.2).all(|x| *x == -7.0));
-    }
-
-    #[test]
-    fn run_summing_gives_runs_outputs_and_the_sums_of_its_points() {
-        // The fused passes: each output the bits of `run`, and the sums those
-        // of adding the points from `at` on in order, over calls of assorted
-        // lengths (the sections' states and the sums carry over).
-        let dt = 1e-4;
-        let n = 200;
-        let a2: Vec<f64> = (0..n).map(|k| (0.013 * k as f64).sin() + 0.1).collect();
-        let v2: Vec<f64> = (0..n).map(|k| (0.021 * k as f64).cos()).collect();
-        let f1: Vec<f64> = (0..n).map(|k| -3.0 + (0.05 * k as f64).sin()).collect();
-        let mut want = Filters::<f64>::new(dt, |_| 10.0);
-        let (mut wk, mut wd, mut vb) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        want.run(FilterSet::ALL, &a2, &v2, &mut wk, &mut wd, &mut vb);
-        let first = 5;
-        let (mut f1_sq, mut f1_peak, mut vb_sq, mut wd_sq) = (0.0, 0.0, 0.0, 0.0);
-        for i in first..n {
-            f1_sq = f1[i].mul_add(f1[i], f1_sq);
-            f1_peak = f1_peak.peak(f1[i].abs());
-            vb_sq = vb[i].mul_add(vb[i], vb_sq);
-            wd_sq = wd[i].mul_add(wd[i], wd_sq);
-        }
-        let mut got = Filters::<f64>::new(dt, |_| 10.0);
-        let (mut gwk, mut gwd, mut gvb) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        let mut sums = [0.0; 4];
-        let mut from = 0;
-        for len in [3, 1, 32, 7, 32, 32, 64, 29] {
-            let to = (from + len).min(n);
-            let at = first.saturating_sub(from);
-            got.run_summing(
-                &a2[from..to],
-                &v2[from..to],
-                &f1[from..to],
-                at,
-                &mut gwk[from..to],
-                &mut gwd[from..to],
-                &mut gvb[from..to],
-                &mut sums,
-            );
-            from = to;
-        }
-        assert_eq!(from, n);
-        assert_eq!((gwk, gwd, gvb), (wk, wd, vb));
-        let bits = |v: [f64; 4]| v.map(f64::to_bits);
-        assert_eq!(bits(sums), bits([f1_sq, f1_peak, vb_sq, wd_sq]));
     }
 
     #[test]
