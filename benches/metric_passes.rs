@@ -49,24 +49,11 @@ const BASE14: &str = "z2_peak,z2_rms,z2_abs_integral,v2_rms,a2_rms,a2_peak,strok
 z0_rms,transmissibility,f2_peak,energy_dissipated,cmd_mean,saturation_fraction,\
 contact_loss_fraction";
 
+#[path = "support/cpu_time.rs"]
+mod cpu_time;
+
 fn thread_cpu_ns() -> u64 {
-    #[repr(C)]
-    struct Timespec {
-        tv_sec: i64,
-        tv_nsec: i64,
-    }
-    extern "C" {
-        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-    }
-    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-    let mut ts = Timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid pointer to a timespec; glibc's clock_gettime.
-    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0);
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    cpu_time::thread_cpu_ns().expect("thread CPU time (Linux)")
 }
 
 fn main() {
