@@ -19,16 +19,11 @@ use mrsweep::params::Params;
 
 /// benches/bench.toml's scenario (its kp, ki, kd swept below).
 fn bench_case(steps: usize) -> Params {
-    Params::new()
+    // The reference plant (1 mm at 15 Hz, unilateral contact), then the
+    // bench case's own keys.
+    Params::reference_plant()
         .with("run.t_end", steps as f64 * 1e-4)
-        .with("run.dt", 1e-4)
-        .with("plant.m1", 50.0)
-        .with("plant.m2", 500.0)
-        .with("plant.c1", 2e6)
-        .with("plant.c2", 2e5)
-        .with("plant.beta1", 2e3)
         .with("plant.gravity", 9.81)
-        .with_opt("plant.contact", "unilateral")
         .with_opt("plant.equations", "newton")
         .with_opt("damper.model", "viscous")
         .with("damper.beta_min", 200.0)
@@ -38,9 +33,6 @@ fn bench_case(steps: usize) -> Params {
         .with("controller.bias", 1000.0)
         .with("controller.n", 100.0)
         .with_opt("controller.anti_windup", "clamping")
-        .with_opt("disturbance.kind", "harmonic")
-        .with("disturbance.amplitude", 1e-3)
-        .with("disturbance.freq_hz", 15.0)
         .with("disturbance.phase", 0.0)
 }
 
