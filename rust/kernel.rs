@@ -794,10 +794,13 @@ pub fn run<
     // (Tests: evaluate the measurement at every step, as the loop did before
     // it skipped the evaluations nobody reads; no bit may change.)
     let always = sensed && measure_always();
-    let needs_a2 =
-        always || (sensed && block.iter().any(|s| s.controller.needs_acceleration()));
+    let needs_a2 = always || (sensed && block.iter().any(|s| s.controller.needs_acceleration()));
     // The delay line: one measurement per step.
-    let delay = if sensed { s0.controller.delay_steps() } else { 0 };
+    let delay = if sensed {
+        s0.controller.delay_steps()
+    } else {
+        0
+    };
     let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
     let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
@@ -1266,7 +1269,10 @@ mod lean_tests {
             ("lqg 1 kHz, delay", law("lqg-delay")),
             ("modulated friction", law("mf")),
             ("modulated friction, force tracking", law("mf-ft")),
-            ("modulated friction, force tracking, rate, delay, noise", law("mf-ft-rdn")),
+            (
+                "modulated friction, force tracking, rate, delay, noise",
+                law("mf-ft-rdn"),
+            ),
         ];
         cases
             .into_iter()
@@ -1278,6 +1284,52 @@ mod lean_tests {
                 (name, lanes)
             })
             .collect()
+    }
+
+    /// The same measuring laws on viscous MR dampers (4 lanes of differing
+    /// gains or dampers), and the paper's delayed PID with the coil's lag
+    /// (examples/paper.toml's `pid-mr-gains`: 5 live states).
+    fn viscous_sensed_blocks() -> Vec<(&'static str, Vec<Params>)> {
+        let rdn = |p: Params| {
+            p.with("controller.rate_hz", 1000.0)
+                .with("controller.delay", 1e-3)
+                .with("controller.sensor_noise_rms", 1e-5)
+        };
+        let gains = |p: Params| -> Vec<Params> {
+            [1.0, 0.5, 2.0, 3.0]
+                .iter()
+                .map(|&g| {
+                    let kp = p.get("controller.kp").unwrap_or(0.0);
+                    p.clone()
+                        .with("controller.kp", g * kp)
+                        .with("damper.beta_max", 2e4 / g)
+                })
+                .collect()
+        };
+        vec![
+            ("viscous pid 1 kHz, delay, noise", gains(rdn(pid(1e5)))),
+            (
+                "viscous pid on a2",
+                gains(pid(300.0).with_opt("controller.measure", "a2")),
+            ),
+            (
+                "viscous pid 1 kHz, delay, lag (paper)",
+                gains(
+                    pid(1e5)
+                        .with("controller.rate_hz", 1000.0)
+                        .with("controller.delay", 1e-3)
+                        .with("damper.tau", 0.01),
+                ),
+            ),
+            ("viscous sh-add", gains(law("sh-add"))),
+            ("viscous lqr", gains(law("lqr"))),
+            ("viscous lqg 1 kHz", gains(law("lqg"))),
+            ("viscous lqg 1 kHz, delay", gains(law("lqg-delay"))),
+            (
+                "viscous modulated friction, force tracking, rate, delay, noise",
+                gains(law("mf-ft-rdn")),
+            ),
+        ]
     }
 
     fn result_bits(r: &SimResult) -> Vec<u64> {
@@ -1295,8 +1347,11 @@ mod lean_tests {
         const BS: u8 = LEAN_BINGHAM | LEAN_SENSED;
         const BPS: u8 = LEAN_BINGHAM | LEAN_PID | LEAN_SENSED;
         const B: u8 = LEAN_BINGHAM;
+        const VS: u8 = LEAN_VISCOUS | LEAN_SENSED;
+        const VPS: u8 = LEAN_VISCOUS | LEAN_PID | LEAN_SENSED;
+        const V: u8 = LEAN_VISCOUS;
         let mut kinds = Vec::new();
-        for (name, ps) in sensed_blocks() {
+        for (name, ps) in sensed_blocks().into_iter().chain(viscous_sensed_blocks()) {
             let scen: Vec<Scenario> = ps
                 .iter()
                 .map(|p| Scenario::from_params(p, 1).unwrap())
@@ -1306,9 +1361,8 @@ mod lean_tests {
                 .iter()
                 .map(|p| result_bits(&simulate(p, 1, 0).unwrap()))
                 .collect();
-            let got_bits = |got: Vec<SimResult>| -> Vec<Vec<u64>> {
-                got.iter().map(result_bits).collect()
-            };
+            let got_bits =
+                |got: Vec<SimResult>| -> Vec<Vec<u64>> { got.iter().map(result_bits).collect() };
             let kind = lean_kind(&block);
             kinds.push(kind);
             let table = BaseTable::new(block[0]).unwrap();
@@ -1319,6 +1373,9 @@ mod lean_tests {
                 assert_eq!(got_bits(got), want, "{name}: run_block, isa {isa}");
             }
             crate::lanes::set_isa_cap(u8::MAX);
+            if block.iter().any(|s| live_states(s) != 4) {
+                continue; // (run_block's width-5 instances: checked above)
+            }
             let t = Some(&tables[..]);
             let full = run::<Lanes<8>, 4, true, false, true, { FULL }>(&block, t, None);
             assert_eq!(got_bits(full), want, "{name}: full");
@@ -1326,13 +1383,16 @@ mod lean_tests {
                 BS => run::<Lanes<8>, 4, true, false, true, BS>(&block, t, None),
                 BPS => run::<Lanes<8>, 4, true, false, true, BPS>(&block, t, None),
                 B => run::<Lanes<8>, 4, true, false, true, B>(&block, t, None),
+                VS => run::<Lanes<8>, 4, true, false, true, VS>(&block, t, None),
+                VPS => run::<Lanes<8>, 4, true, false, true, VPS>(&block, t, None),
+                V => run::<Lanes<8>, 4, true, false, true, V>(&block, t, None),
                 _ => unreachable!("{name}: lean kind {kind}"),
             };
             assert_eq!(got_bits(lean), want, "{name}: lean kind {kind}");
         }
         assert_eq!(
             kinds,
-            [BPS, BPS, BS, BS, B, BS, BS, BS, B, BS],
+            [BPS, BPS, BS, BS, B, BS, BS, BS, B, BS, VPS, VPS, VPS, VS, V, VS, VS, VS],
             "the blocks' lean kinds"
         );
     }
@@ -1349,7 +1409,10 @@ mod lean_tests {
         for (name, p) in [
             ("viscous lqg 1 kHz", law("lqg")),
             ("viscous sh-add", law("sh-add")),
-            ("viscous pid on a2", pid(300.0).with_opt("controller.measure", "a2")),
+            (
+                "viscous pid on a2",
+                pid(300.0).with_opt("controller.measure", "a2"),
+            ),
             (
                 "bouc-wen lqg 1 kHz",
                 law("lqg").with_opt("damper.model", "bouc-wen"),
@@ -1415,7 +1478,9 @@ mod lean_tests {
         assert!(needs(&bingham(law("lqr"))));
         // lqg's estimator reads a2 and the force, tracking or not.
         assert!(needs(&bingham(law("lqg"))));
-        assert!(needs(&bingham(law("lqg").with_opt("controller.force_tracking", "true"))));
+        assert!(needs(&bingham(
+            law("lqg").with_opt("controller.force_tracking", "true")
+        )));
         assert!(needs(&law("lqg")));
         assert!(!needs(&law("lqr")));
     }

@@ -158,10 +158,11 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     const B: u8 = kernel::LEAN_BINGHAM;
     const VP: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_PID;
     const BP: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID;
-    // Bingham blocks whose measurement is delayed, noisy or reads a2 (or
-    // the damper's force): the lean loop with that machinery kept. (Viscous
-    // ones run in the full loop: their rows are well above the study mix's
-    // targets, and every instance is compile time.)
+    // Blocks whose measurement is delayed, noisy or reads a2 (or the
+    // damper's force): the lean loop with that machinery kept. (A delayed
+    // PID on a viscous MR damper is most of `examples/paper.toml`.)
+    const VS: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_SENSED;
+    const VPS: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_PID | kernel::LEAN_SENSED;
     const BS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_SENSED;
     const BPS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID | kernel::LEAN_SENSED;
     const FULL: u8 = kernel::FULL;
@@ -172,6 +173,8 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
                 (4, true, false, B) => $f::<4, true, false, B>(scenarios, tables),
                 (4, true, false, VP) => $f::<4, true, false, VP>(scenarios, tables),
                 (4, true, false, BP) => $f::<4, true, false, BP>(scenarios, tables),
+                (4, true, false, VS) => $f::<4, true, false, VS>(scenarios, tables),
+                (4, true, false, VPS) => $f::<4, true, false, VPS>(scenarios, tables),
                 (4, true, false, BS) => $f::<4, true, false, BS>(scenarios, tables),
                 (4, true, false, BPS) => $f::<4, true, false, BPS>(scenarios, tables),
                 (4, true, false, _) => $f::<4, true, false, FULL>(scenarios, tables),
@@ -181,6 +184,8 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
                 (5, true, false, B) => $f::<5, true, false, B>(scenarios, tables),
                 (5, true, false, VP) => $f::<5, true, false, VP>(scenarios, tables),
                 (5, true, false, BP) => $f::<5, true, false, BP>(scenarios, tables),
+                (5, true, false, VS) => $f::<5, true, false, VS>(scenarios, tables),
+                (5, true, false, VPS) => $f::<5, true, false, VPS>(scenarios, tables),
                 (5, true, false, BS) => $f::<5, true, false, BS>(scenarios, tables),
                 (5, true, false, BPS) => $f::<5, true, false, BPS>(scenarios, tables),
                 (5, true, false, _) => $f::<5, true, false, FULL>(scenarios, tables),
