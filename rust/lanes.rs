@@ -166,28 +166,17 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     const BS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_SENSED;
     const BPS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID | kernel::LEAN_SENSED;
     const FULL: u8 = kernel::FULL;
+    // `$f`'s instances: per live width, the one-table lean kinds listed,
+    // the full loop for every other one-table block, per-lane tables, and
+    // the MR spring.
     macro_rules! widths {
-        ($f:ident) => {
+        ($f:ident, [$($k:ident),*]) => {
             match (width, one, spring, lean) {
-                (4, true, false, V) => $f::<4, true, false, V>(scenarios, tables),
-                (4, true, false, B) => $f::<4, true, false, B>(scenarios, tables),
-                (4, true, false, VP) => $f::<4, true, false, VP>(scenarios, tables),
-                (4, true, false, BP) => $f::<4, true, false, BP>(scenarios, tables),
-                (4, true, false, VS) => $f::<4, true, false, VS>(scenarios, tables),
-                (4, true, false, VPS) => $f::<4, true, false, VPS>(scenarios, tables),
-                (4, true, false, BS) => $f::<4, true, false, BS>(scenarios, tables),
-                (4, true, false, BPS) => $f::<4, true, false, BPS>(scenarios, tables),
+                $((4, true, false, $k) => $f::<4, true, false, $k>(scenarios, tables),)*
                 (4, true, false, _) => $f::<4, true, false, FULL>(scenarios, tables),
                 (4, false, false, _) => $f::<4, false, false, FULL>(scenarios, tables),
                 (4, _, true, _) => $f::<4, false, true, FULL>(scenarios, tables),
-                (5, true, false, V) => $f::<5, true, false, V>(scenarios, tables),
-                (5, true, false, B) => $f::<5, true, false, B>(scenarios, tables),
-                (5, true, false, VP) => $f::<5, true, false, VP>(scenarios, tables),
-                (5, true, false, BP) => $f::<5, true, false, BP>(scenarios, tables),
-                (5, true, false, VS) => $f::<5, true, false, VS>(scenarios, tables),
-                (5, true, false, VPS) => $f::<5, true, false, VPS>(scenarios, tables),
-                (5, true, false, BS) => $f::<5, true, false, BS>(scenarios, tables),
-                (5, true, false, BPS) => $f::<5, true, false, BPS>(scenarios, tables),
+                $((5, true, false, $k) => $f::<5, true, false, $k>(scenarios, tables),)*
                 (5, true, false, _) => $f::<5, true, false, FULL>(scenarios, tables),
                 (5, false, false, _) => $f::<5, false, false, FULL>(scenarios, tables),
                 (5, _, true, _) => $f::<5, false, true, FULL>(scenarios, tables),
@@ -206,11 +195,19 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     match chosen_isa() {
         // SAFETY: chosen_isa checked the CPU supports AVX-512F and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX512 => unsafe { widths!(run_avx512) },
+        ISA_AVX512 => unsafe { widths!(run_avx512, [V, B, VP, BP, VS, VPS, BS, BPS]) },
         // SAFETY: chosen_isa checked the CPU supports AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX2 => unsafe { widths!(run_avx2) },
-        _ => widths!(run_portable),
+        ISA_AVX2 => unsafe { widths!(run_avx2, [V, B, VP, BP, VS, VPS, BS, BPS]) },
+        // On x86_64 the portable variant is the fallback of a CPU without
+        // AVX2 and FMA (and the tests' third variant): its blocks run in the
+        // full loop, whose bits are the lean loops' (kernel::lean_tests),
+        // so the release build compiles 9 of its instances, not 25.
+        // Elsewhere it is the lane kernel, with every lean instance.
+        #[cfg(target_arch = "x86_64")]
+        _ => widths!(run_portable, []),
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => widths!(run_portable, [V, B, VP, BP, VS, VPS, BS, BPS]),
     }
 }
 

@@ -220,6 +220,9 @@ impl Mount {
 pub struct PlantConsts<R: Real> {
     pub inv_m1: R,
     pub inv_m2: R,
+    /// −1/m2: a2 = f2·(−1/m2) is −f2/m2's bits without the sign flip's
+    /// operation (and, in the AVX2 lanes, its sign mask's load) per stage.
+    pub neg_inv_m2: R,
     pub c1: R,
     pub c2: R,
     pub beta1: R,
@@ -240,6 +243,7 @@ impl<R: Real> PlantConsts<R> {
         PlantConsts {
             inv_m1: R::from_fn(|l| plant(l).inv_m1),
             inv_m2: R::from_fn(|l| plant(l).inv_m2),
+            neg_inv_m2: R::from_fn(|l| -plant(l).inv_m2),
             c1: R::from_fn(|l| plant(l).c1),
             c2: R::from_fn(|l| plant(l).c2),
             beta1: R::from_fn(|l| plant(l).beta1),
@@ -385,7 +389,7 @@ impl<R: Real> MountConsts<R> {
         // (f2 − f1) or (−f2 − f1), each rounded once, as one fused op.
         let a1 = p.sgn2.mul_add(f2, -f1) * p.inv_m1;
         let a2 = match force {
-            None => -f2 * p.inv_m2,
+            None => f2 * p.neg_inv_m2,
             Some(fm) => (fm - f2) * p.inv_m2,
         };
         dx[Z1] = x[V1];
