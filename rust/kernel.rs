@@ -801,7 +801,15 @@ pub fn run<
     } else {
         0
     };
+    // The delay line holds only what a sample will read: sample i reads the
+    // measurement of step max(s_i − delay, 0) (s_i its step), taken and
+    // stored at that step and read, in sample order, at s_i. (It stored
+    // every step's, and indexed it by two integer divisions per step.)
+    // At most delay + 1 are stored and unread at once.
     let mut ring = vec![Measurement::<R>::default(); if delay > 0 { delay + 1 } else { 0 }];
+    let (mut ring_head, mut ring_len) = (0usize, 0usize);
+    let mut stored = 0u64;
+    let mut store_at = if delay > 0 { 0 } else { usize::MAX };
     let mut sensors: Vec<(f64, ChaCha8Rng, bool)> =
         (0..R::WIDTH).map(|l| lane(l).controller.sensor()).collect();
     let noisy = sensed && sensors.iter().any(|s| s.0 > 0.0);
@@ -880,7 +888,12 @@ pub fn run<
             // delay the measurement is read at sample steps alone.)
             // Bingham's yield shape at this state is kept for the step's
             // first stage (the same state under the new command).
-            let (a2, f, shape) = if needs_a2 && (delay > 0 || k >= next_sample || always) {
+            let measured = if delay > 0 {
+                k == store_at
+            } else {
+                k >= next_sample
+            };
+            let (a2, f, shape) = if needs_a2 && (measured || always) {
                 // (No closure: it would be compiled outside the lanes'
                 // target features.)
                 let shape = if mount.damper.kind == DamperKind::Bingham && !always {
@@ -917,15 +930,33 @@ pub fn run<
                     [zero; 3]
                 },
             };
-            let seen = if delay == 0 {
-                now
-            } else {
-                // `delay` steps ago (the first measurement before then).
-                let len = delay + 1;
-                ring[k % len] = now;
-                ring[if k >= delay { (k - delay) % len } else { 0 }]
-            };
+            // Stored for every sample that reads this step's measurement
+            // (several at step 0 when samples come before `delay`).
+            while k == store_at {
+                debug_assert!(ring_len < ring.len(), "the delay line holds delay + 1");
+                let mut slot = ring_head + ring_len;
+                if slot >= ring.len() {
+                    slot -= ring.len();
+                }
+                ring[slot] = now;
+                ring_len += 1;
+                stored += 1;
+                store_at = s0.controller.sample_step(stored).saturating_sub(delay);
+            }
             if k >= next_sample {
+                let seen = if delay == 0 {
+                    now
+                } else {
+                    // `delay` steps ago (the first measurement before then).
+                    debug_assert!(ring_len > 0, "a sample's measurement was stored");
+                    let m = ring[ring_head];
+                    ring_head += 1;
+                    if ring_head == ring.len() {
+                        ring_head = 0;
+                    }
+                    ring_len -= 1;
+                    m
+                };
                 let (mut noise, mut noise_v1) = (zero, zero);
                 if noisy {
                     for (l, (rms, rng, semi)) in sensors.iter_mut().enumerate() {
