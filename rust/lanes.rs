@@ -215,27 +215,64 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
 // same IEEE operations — fused multiply-adds are written out as mul_add in
 // all of them (hardware FMA here, the exactly rounded libm fma in the
 // portable build) — so every variant gives the same bits.
+//
+// One module per variant: rustc places a generic function's instances in
+// its module's codegen unit, so the three variants' step loops (most of the
+// crate's optimisation time) are optimised in parallel, not in one unit.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
-    block: &[&Scenario],
-    tables: Option<&[&BaseTable]>,
-) -> Vec<SimResult> {
-    kernel::run::<F64x16, N, ONE, SPRING, true, LEAN>(block, tables, None)
+use variant_avx2::run_avx2;
+#[cfg(target_arch = "x86_64")]
+use variant_avx512::run_avx512;
+use variant_portable::run_portable;
+
+#[cfg(target_arch = "x86_64")]
+mod variant_avx512 {
+    use super::*;
+
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) unsafe fn run_avx512<
+        const N: usize,
+        const ONE: bool,
+        const SPRING: bool,
+        const LEAN: u8,
+    >(
+        block: &[&Scenario],
+        tables: Option<&[&BaseTable]>,
+    ) -> Vec<SimResult> {
+        kernel::run::<F64x16, N, ONE, SPRING, true, LEAN>(block, tables, None)
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
-    block: &[&Scenario],
-    tables: Option<&[&BaseTable]>,
-) -> Vec<SimResult> {
-    kernel::run::<F64x8, N, ONE, SPRING, true, LEAN>(block, tables, None)
+mod variant_avx2 {
+    use super::*;
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn run_avx2<
+        const N: usize,
+        const ONE: bool,
+        const SPRING: bool,
+        const LEAN: u8,
+    >(
+        block: &[&Scenario],
+        tables: Option<&[&BaseTable]>,
+    ) -> Vec<SimResult> {
+        kernel::run::<F64x8, N, ONE, SPRING, true, LEAN>(block, tables, None)
+    }
 }
 
-fn run_portable<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
-    block: &[&Scenario],
-    tables: Option<&[&BaseTable]>,
-) -> Vec<SimResult> {
-    kernel::run::<Lanes<8>, N, ONE, SPRING, true, LEAN>(block, tables, None)
+mod variant_portable {
+    use super::*;
+
+    pub(super) fn run_portable<
+        const N: usize,
+        const ONE: bool,
+        const SPRING: bool,
+        const LEAN: u8,
+    >(
+        block: &[&Scenario],
+        tables: Option<&[&BaseTable]>,
+    ) -> Vec<SimResult> {
+        kernel::run::<Lanes<8>, N, ONE, SPRING, true, LEAN>(block, tables, None)
+    }
 }
