@@ -1,6 +1,9 @@
 //! `metrics.columns`: a run that computes only some metric columns gives
 //! those columns the full run's bits — width 1 and lanes, every ISA variant
-//! — and NaN for the others; the key's rules are config errors.
+//! — and NaN for the others; the key's rules are config errors. (The ISA
+//! variants take turns over the cases: each subset is checked in every
+//! variant, each case in one. That every variant gives every case's bits
+//! with every column is lane_matrix_tests'.)
 
 use crate::batch::run_batch;
 use crate::error::Error;
@@ -45,9 +48,15 @@ fn standards_off(p: &Params) -> bool {
     p.opt("metrics.standards") == Some("off")
 }
 
+/// The ISA cap (lanes::set_isa_cap) of check number `turn`: portable,
+/// AVX2, the best (AVX-512 where the CPU has it), in turn.
+fn isa_of_turn(turn: usize) -> u8 {
+    (turn % 3) as u8
+}
+
 /// The subset's rows: the selected columns bit for bit the full rows',
-/// the others NaN; and every ISA variant's lane rows equal them.
-fn check_subset(name: &str, p: &Params, full: &[Vec<u64>], names: &[&str]) {
+/// the others NaN; and the lane rows of ISA cap `isa` equal them.
+fn check_subset(name: &str, p: &Params, full: &[Vec<u64>], names: &[&str], isa: u8) {
     let q = with_columns(p, names);
     let set = columns_of(names);
     let rows = simulate_case(&q);
@@ -67,23 +76,23 @@ fn check_subset(name: &str, p: &Params, full: &[Vec<u64>], names: &[&str]) {
         // Status and divergence time.
         assert_eq!(row[N_METRICS..], want[N_METRICS..], "{name} {names:?}");
     }
-    for isa in [0, 1, 2] {
-        crate::lanes::set_isa_cap(isa);
-        let got = batch_bits(&batch_case(&q, true));
-        assert_eq!(got, rows, "{name} {names:?}, isa level {isa}");
-    }
+    crate::lanes::set_isa_cap(isa);
+    let got = batch_bits(&batch_case(&q, true));
     crate::lanes::set_isa_cap(u8::MAX);
+    assert_eq!(got, rows, "{name} {names:?}, isa level {isa}");
 }
 
 fn check_cases(cases: &[(String, Params)], subsets: &[&[&str]]) {
-    for (name, p) in cases {
+    // Every (subset, ISA) pair is checked, on several cases.
+    assert!(cases.len() >= 6, "{}", cases.len());
+    for (c, (name, p)) in cases.iter().enumerate() {
         let full = simulate_case(p);
-        for names in subsets {
+        for (s, names) in subsets.iter().enumerate() {
             let needs_standards = names.iter().any(|n| STANDARDS_METRICS.contains(n));
             if standards_off(p) && needs_standards {
                 continue;
             }
-            check_subset(name, p, &full, names);
+            check_subset(name, p, &full, names, isa_of_turn(c + s));
         }
     }
 }
@@ -121,10 +130,12 @@ fn every_single_column_equals_the_full_runs_bits_over_a_long_window() {
             .iter()
             .all(|b| f64::from_bits(*b).is_finite()));
     }
-    for name in METRIC_NAMES {
-        check_subset("long", &p, &full, &[name]);
+    for (j, name) in METRIC_NAMES.iter().enumerate() {
+        check_subset("long", &p, &full, &[name], isa_of_turn(j));
     }
-    check_subset("long", &p, &full, subsets()[1]);
+    for isa in 0..3 {
+        check_subset("long", &p, &full, subsets()[1], isa);
+    }
 }
 
 #[test]
