@@ -1,9 +1,9 @@
 //! `metrics.columns`: a run that computes only some metric columns gives
 //! those columns the full run's bits — width 1 and lanes, every ISA variant
 //! — and NaN for the others; the key's rules are config errors. (The ISA
-//! variants take turns over the cases: each subset is checked in every
-//! variant, each case in one. That every variant gives every case's bits
-//! with every column is lane_matrix_tests'.)
+//! variants take turns: each (case, subset) pair is checked in one
+//! variant, each subset in every variant over the cases. That every
+//! variant gives every case's bits with every column is lane_matrix_tests'.)
 
 use crate::batch::run_batch;
 use crate::error::Error;
