@@ -233,6 +233,7 @@ fn a_sines_vdv_crest_factor_and_mtvv() {
         mtvv_len: (1.0 / dt) as usize,
         standards: true,
         columns: crate::metrics::ALL_COLUMNS,
+        gains: crate::weighting::Gains::UNIT,
     };
     let mut acc = Accumulator::<f64>::new(|_| settings);
     for k in 0..n {

@@ -24,7 +24,7 @@ use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
 use crate::real::Real;
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
 use crate::state::K_LAG;
-use crate::weighting::{FilterSet, Filters};
+use crate::weighting::{Design, FilterSet, Filters};
 
 /// Live state components of a scenario: 4 (positions and velocities), 5
 /// (and the damper's lag) or all (and Bouc–Wen's internal states or the MR
@@ -643,6 +643,7 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
         mtvv_len: (1.0 / s.dt).round().max(1.0) as usize,
         standards: s.metrics.standards,
         columns: s.metrics.columns,
+        gains: Design::new(s.dt, s.metrics.v_lo).gains(),
     }
 }
 
@@ -846,7 +847,7 @@ pub fn run<
     let mut next_sample = 0usize;
     let every_step = s0.controller.samples_every_step();
     let mut acc = Accumulator::<R>::new(|l| metric_settings(lane(l), first_metric_step));
-    let mut filters = Filters::<R>::new(dt, |l| lane(l).metrics.v_lo);
+    let mut filters = Filters::<R>::new(|l| Design::new(dt, lane(l).metrics.v_lo));
     let has_force = !lean && s0.force.is_some();
     let mut forces = has_force.then(|| ForceSamples::<R>::new(per_step * BLOCK + 1));
     let mut deferred = Deferred::<R>::new(acc.needs());

@@ -6,7 +6,9 @@
 use crate::error::Result;
 use crate::params::Params;
 use crate::real::Real;
-use crate::weighting::{iso10816_zone, Weighted, ISO10816_BANDS, ISO10816_BAND_LO, ISO10816_ZONES};
+use crate::weighting::{
+    iso10816_zone, Gains, Weighted, ISO10816_BANDS, ISO10816_BAND_LO, ISO10816_ZONES,
+};
 
 /// A scenario's `[metrics]` settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -327,6 +329,9 @@ pub struct MetricSettings {
     /// The metric columns computed (`metrics.columns`); the others are NaN
     /// and their sums skipped.
     pub columns: Columns,
+    /// The gains the filters leave out of the weighted signals
+    /// (rust/weighting.rs): applied to their metrics once, at the end.
+    pub gains: Gains,
 }
 
 impl MetricSettings {
@@ -773,8 +778,12 @@ impl LaneStandards {
         };
         let t = 2.0 * self.dem_f.hypot(self.dem_q) / self.dem_p;
         let t = if self.dem_p > 0.0 { t } else { f64::NAN };
-        let v_band = (self.v_band_sq / n).sqrt();
-        let wk_rms = (self.wk_sq / n).sqrt();
+        // The weighted signals' metrics without their gains (positive or
+        // not: a root of a square sum scales by |g|), then with them.
+        let g = set.gains;
+        let v_band = (self.v_band_sq / n).sqrt() * g.v_band.abs();
+        let wk = (self.wk_sq / n).sqrt();
+        let wk_rms = wk * g.wk.abs();
         if !set.standards {
             let nan = f64::NAN;
             return [
@@ -799,17 +808,18 @@ impl LaneStandards {
             v_band,
             iso10816_zone(v_band, &set.zones),
             wk_rms,
-            (self.wd_sq / n).sqrt(),
-            (self.wk_4 * dt).sqrt().sqrt(),
-            if wk_rms > 0.0 {
-                self.wk_peak / wk_rms
+            (self.wd_sq / n).sqrt() * g.wd.abs(),
+            (self.wk_4 * dt).sqrt().sqrt() * g.wk.abs(),
+            // A ratio of two of a_wk's metrics: the gain cancels.
+            if wk > 0.0 {
+                self.wk_peak / wk
             } else {
                 f64::NAN
             },
             if self.mtvv_sum.is_nan() {
                 f64::NAN
             } else {
-                (self.mtvv_sum.max(0.0) / set.mtvv_len as f64).sqrt()
+                (self.mtvv_sum.max(0.0) / set.mtvv_len as f64).sqrt() * g.wk.abs()
             },
         ]
     }
@@ -903,6 +913,7 @@ mod tests {
             mtvv_len: 10,
             standards,
             columns: columns_of(names),
+            gains: Gains::UNIT,
         }
     }
 

@@ -165,7 +165,8 @@ impl Analog {
         let d1 = 2.0 * (a0 - a2 * k2);
         let d2 = a2 * k2 - a1 * k + a0;
         Biquad {
-            b: [n0 / d0, n1 / d0, n2 / d0],
+            gain: n0 / d0,
+            b: [n1 / n0, n2 / n0],
             a: [d1 / d0, d2 / d0],
         }
     }
@@ -184,70 +185,227 @@ pub fn sections(wt: &Weighting) -> Vec<Analog> {
     out
 }
 
-/// A digital second-order section y = (b0 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²) x.
+/// A digital second-order section
+/// y = gain·(1 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²) x: its numerator
+/// normalised to a leading 1, so the filters run without the gain (one
+/// multiplication fewer per section and sample) and the metrics apply the
+/// product of a cascade's gains once, at the end ([`Design::gains`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Biquad {
-    pub b: [f64; 3],
+    pub gain: f64,
+    pub b: [f64; 2],
     pub a: [f64; 2],
+}
+
+impl Biquad {
+    /// The response to x, gain included, one sample at a time (direct
+    /// form; for tests and the design's checks, not the metrics' path).
+    pub fn response(&self, x: &[f64]) -> Vec<f64> {
+        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
+        x.iter()
+            .map(|&x0| {
+                let u = x0 + self.b[0] * x1 + self.b[1] * x2 - self.a[0] * y1 - self.a[1] * y2;
+                (x2, x1, y2, y1) = (x1, x0, y1, u);
+                self.gain * u
+            })
+            .collect()
+    }
 }
 
 /// y = x: a band edge the sampling cannot represent (at or above Nyquist).
 pub const IDENTITY: Biquad = Biquad {
-    b: [1.0, 0.0, 0.0],
+    gain: 1.0,
+    b: [0.0, 0.0],
     a: [0.0, 0.0],
 };
 
-/// A section's coefficients, one per lane, and its two delay states.
+/// The discrete sections of every filter at step dt, for one lane (its
+/// ISO 10816 lower band edge `v_lo`): what [`Filters`] runs and what
+/// [`Design::gains`] gives the metrics, from one place.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Design {
+    pub band_hp: Biquad,
+    pub band_lp: Biquad,
+    pub wk_t: Biquad,
+    pub wk_s: Biquad,
+    pub wd_t: Biquad,
+    pub v_hp: Biquad,
+    pub v_lp: Biquad,
+}
+
+/// The gains the filters leave out, one per output: a_wk, a_wd and v_band
+/// are these times what [`Filters::run`] writes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    pub wk: f64,
+    pub wd: f64,
+    pub v_band: f64,
+}
+
+impl Gains {
+    /// Outputs that are the signals themselves (tests that feed the
+    /// metrics weighted values directly).
+    pub const UNIT: Gains = Gains {
+        wk: 1.0,
+        wd: 1.0,
+        v_band: 1.0,
+    };
+}
+
+impl Design {
+    pub fn new(dt: f64, v_lo: f64) -> Self {
+        Design {
+            band_hp: Analog::highpass(WK.f1).discretise(dt),
+            band_lp: Analog::lowpass(WK.f2).discretise(dt),
+            wk_t: Analog::transition(WK.f3, WK.f4, WK.q4).discretise(dt),
+            wk_s: Analog::step(WK.f5, WK.q5, WK.f6, WK.q6).discretise(dt),
+            wd_t: Analog::transition(WD.f3, WD.f4, WD.q4).discretise(dt),
+            // The ISO 10816 edges prewarped: the band is 10 (2) to 1000 Hz at any dt.
+            v_hp: Analog::highpass(v_lo)
+                .discretise_at(dt, v_lo)
+                .unwrap_or(IDENTITY),
+            v_lp: Analog::lowpass(ISO10816_BAND_HI)
+                .discretise_at(dt, ISO10816_BAND_HI)
+                .unwrap_or(IDENTITY),
+        }
+    }
+
+    pub fn gains(&self) -> Gains {
+        let band = self.band_hp.gain * self.band_lp.gain;
+        Gains {
+            wk: band * self.wk_t.gain * self.wk_s.gain,
+            wd: band * self.wd_t.gain,
+            v_band: self.v_hp.gain * self.v_lp.gain,
+        }
+    }
+}
+
+/// A 2nd-order Butterworth edge, (1 ∓ 2z⁻¹ + z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²)
+/// (high-pass: −2), in transposed direct form II: two multiplications per
+/// sample, the numerator's ±2 and 1 as additions. The coefficients are
+/// stored negated so each feedback term is one fused multiply-add.
+#[derive(Debug, Clone, Copy)]
+pub struct Edge<R: Real, const HIGH: bool> {
+    na1: R,
+    na2: R,
+    s1: R,
+    s2: R,
+}
+
+impl<R: Real, const HIGH: bool> Edge<R, HIGH> {
+    /// The edge of lane l's design `c(l)`; None unless every lane's is one
+    /// (a numerator of exactly 1, ∓2, 1: a band edge below Nyquist).
+    pub fn gather(c: impl Fn(usize) -> Biquad) -> Option<Self> {
+        let b1 = if HIGH { -2.0 } else { 2.0 };
+        (0..R::WIDTH)
+            .all(|l| c(l).b == [b1, 1.0])
+            .then(|| Edge {
+                na1: R::from_fn(|l| -c(l).a[0]),
+                na2: R::from_fn(|l| -c(l).a[1]),
+                s1: R::splat(0.0),
+                s2: R::splat(0.0),
+            })
+    }
+
+    #[inline(always)]
+    pub fn step(&mut self, x: R) -> R {
+        let y = x + self.s1;
+        let x2 = x + x;
+        let t = if HIGH { self.s2 - x2 } else { self.s2 + x2 };
+        self.s1 = self.na1.mul_add(y, t);
+        self.s2 = self.na2.mul_add(y, x);
+        y
+    }
+}
+
+/// ISO 2631-1's transition, whose bilinear numerator factors as
+/// (1 + z⁻¹)(1 + r z⁻¹) (its analog numerator has no s² term): three
+/// multiplications per sample, r·x shared by both delay states.
+#[derive(Debug, Clone, Copy)]
+pub struct Transition<R: Real> {
+    r: R,
+    na1: R,
+    na2: R,
+    s1: R,
+    s2: R,
+}
+
+impl<R: Real> Transition<R> {
+    pub fn gather(c: impl Fn(usize) -> Biquad) -> Self {
+        Transition {
+            r: R::from_fn(|l| c(l).b[1]),
+            na1: R::from_fn(|l| -c(l).a[0]),
+            na2: R::from_fn(|l| -c(l).a[1]),
+            s1: R::splat(0.0),
+            s2: R::splat(0.0),
+        }
+    }
+
+    #[inline(always)]
+    pub fn step(&mut self, x: R) -> R {
+        let rx = self.r * x;
+        let y = x + self.s1;
+        self.s1 = self.na1.mul_add(y, (self.s2 + x) + rx);
+        self.s2 = self.na2.mul_add(y, rx);
+        y
+    }
+}
+
+/// Any normalised section (1 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²), in
+/// transposed direct form II: four multiplications per sample.
 #[derive(Debug, Clone, Copy)]
 pub struct Section<R: Real> {
-    b0: R,
     b1: R,
     b2: R,
-    a1: R,
-    a2: R,
+    na1: R,
+    na2: R,
     s1: R,
     s2: R,
 }
 
 impl<R: Real> Section<R> {
     pub fn gather(c: impl Fn(usize) -> Biquad) -> Self {
-        let zero = R::splat(0.0);
         Section {
-            b0: R::from_fn(|l| c(l).b[0]),
-            b1: R::from_fn(|l| c(l).b[1]),
-            b2: R::from_fn(|l| c(l).b[2]),
-            a1: R::from_fn(|l| c(l).a[0]),
-            a2: R::from_fn(|l| c(l).a[1]),
-            s1: zero,
-            s2: zero,
+            b1: R::from_fn(|l| c(l).b[0]),
+            b2: R::from_fn(|l| c(l).b[1]),
+            na1: R::from_fn(|l| -c(l).a[0]),
+            na2: R::from_fn(|l| -c(l).a[1]),
+            s1: R::splat(0.0),
+            s2: R::splat(0.0),
         }
     }
 
-    /// One sample through the section (transposed direct form II).
     #[inline(always)]
     pub fn step(&mut self, x: R) -> R {
-        let y = self.b0.mul_add(x, self.s1);
-        self.s1 = self.b1.mul_add(x, self.s2) - self.a1 * y;
-        self.s2 = self.b2 * x - self.a2 * y;
+        let y = x + self.s1;
+        self.s1 = self.na1.mul_add(y, self.b1.mul_add(x, self.s2));
+        self.s2 = self.na2.mul_add(y, self.b2 * x);
         y
     }
 }
 
-/// The weightings and band filters the metrics run: band limiting shared by
-/// Wk and Wd, their own transition (and step) sections, and the ISO 10816
-/// velocity band.
+/// The ISO 10816 velocity band: two Butterworth edges, or (an edge at or
+/// beyond Nyquist in some lane: the identity there) two general sections.
 #[derive(Debug, Clone, Copy)]
-pub struct Filters<R: Real> {
-    band_hp: Section<R>,
-    band_lp: Section<R>,
-    wk_t: Section<R>,
-    wk_s: Section<R>,
-    wd_t: Section<R>,
-    v_hp: Section<R>,
-    v_lp: Section<R>,
+enum VBand<R: Real> {
+    Edges(Edge<R, true>, Edge<R, false>),
+    General(Section<R>, Section<R>),
 }
 
-/// One step's weighted signals.
+/// The weightings and band filters the metrics run: band limiting shared by
+/// Wk and Wd, their own transition (and step) sections, and the ISO 10816
+/// velocity band; each output without its gain ([`Design::gains`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Filters<R: Real> {
+    band_hp: Edge<R, true>,
+    band_lp: Edge<R, false>,
+    wk_t: Transition<R>,
+    wk_s: Section<R>,
+    wd_t: Transition<R>,
+    v: VBand<R>,
+}
+
+/// One point's weighted signals (as [`Filters::run`] writes them).
 #[derive(Debug, Clone, Copy)]
 pub struct Weighted<R: Real> {
     pub a_wk: R,
@@ -256,44 +414,35 @@ pub struct Weighted<R: Real> {
 }
 
 impl<R: Real> Filters<R> {
-    /// The filters at step dt; lane l's ISO 10816 lower band edge `v_lo(l)`.
-    pub fn new(dt: f64, v_lo: impl Fn(usize) -> f64) -> Self {
-        let at = |a: Analog| Section::gather(|_| a.discretise(dt));
+    /// The filters of lane l's design `design(l)`.
+    pub fn new(design: impl Fn(usize) -> Design) -> Self {
+        let d: Vec<Design> = (0..R::WIDTH).map(design).collect();
+        let edge_hp = |f: fn(&Design) -> Biquad| Edge::<R, true>::gather(|l| f(&d[l]));
+        let edge_lp = |f: fn(&Design) -> Biquad| Edge::<R, false>::gather(|l| f(&d[l]));
+        let band = "the 0.4 Hz and 100 Hz band edges are bilinear at k = 2/dt";
+        let v = match (edge_hp(|d| d.v_hp), edge_lp(|d| d.v_lp)) {
+            (Some(hp), Some(lp)) => VBand::Edges(hp, lp),
+            _ => VBand::General(
+                Section::gather(|l| d[l].v_hp),
+                Section::gather(|l| d[l].v_lp),
+            ),
+        };
         Filters {
-            band_hp: at(Analog::highpass(WK.f1)),
-            band_lp: at(Analog::lowpass(WK.f2)),
-            wk_t: at(Analog::transition(WK.f3, WK.f4, WK.q4)),
-            wk_s: at(Analog::step(WK.f5, WK.q5, WK.f6, WK.q6)),
-            wd_t: at(Analog::transition(WD.f3, WD.f4, WD.q4)),
-            // The ISO 10816 edges prewarped: the band is 10 (2) to 1000 Hz at any dt.
-            v_hp: Section::gather(|l| {
-                let f = v_lo(l);
-                Analog::highpass(f).discretise_at(dt, f).unwrap_or(IDENTITY)
-            }),
-            v_lp: Section::gather(|_| {
-                Analog::lowpass(ISO10816_BAND_HI)
-                    .discretise_at(dt, ISO10816_BAND_HI)
-                    .unwrap_or(IDENTITY)
-            }),
+            band_hp: edge_hp(|d| d.band_hp).expect(band),
+            band_lp: edge_lp(|d| d.band_lp).expect(band),
+            wk_t: Transition::gather(|l| d[l].wk_t),
+            wk_s: Section::gather(|l| d[l].wk_s),
+            wd_t: Transition::gather(|l| d[l].wd_t),
+            v,
         }
     }
 
-    /// One sample of m2's acceleration and velocity through every filter.
-    #[inline(always)]
-    pub fn step(&mut self, a2: R, v2: R) -> Weighted<R> {
-        let band = self.band_lp.step(self.band_hp.step(a2));
-        let a_wk = self.wk_s.step(self.wk_t.step(band));
-        let a_wd = self.wd_t.step(band);
-        let v_band = self.v_lp.step(self.v_hp.step(v2));
-        Weighted { a_wk, a_wd, v_band }
-    }
-
-    /// [`Self::step`] over consecutive samples a2[i], v2[i] into a_wk[i],
-    /// a_wd[i], v_band[i]: the same operations per sample, run as three
-    /// passes (band limiting; the weightings; the velocity band) so each
-    /// keeps its few sections' states in registers. Only the outputs in
-    /// `want` are made (the others' sections do not run, their slices are
-    /// left as they were); each output's bits do not depend on the others.
+    /// Consecutive samples a2[i], v2[i] through the filters into a_wk[i],
+    /// a_wd[i], v_band[i] (each without its gain), as three passes (band
+    /// limiting; the weightings; the velocity band) so each keeps its few
+    /// sections' states in registers. Only the outputs in `want` are made
+    /// (the others' sections do not run, their slices are left as they
+    /// were); each output's bits do not depend on the others.
     #[inline(always)]
     pub fn run(
         &mut self,
@@ -341,11 +490,22 @@ impl<R: Real> Filters<R> {
             (false, false) => {}
         }
         if want.v_band {
-            let (mut hp, mut lp) = (self.v_hp, self.v_lp);
-            for i in 0..n {
-                v_band[i] = lp.step(hp.step(v2[i]));
+            match &mut self.v {
+                VBand::Edges(hp, lp) => {
+                    let (mut hp2, mut lp2) = (*hp, *lp);
+                    for i in 0..n {
+                        v_band[i] = lp2.step(hp2.step(v2[i]));
+                    }
+                    (*hp, *lp) = (hp2, lp2);
+                }
+                VBand::General(hp, lp) => {
+                    let (mut hp2, mut lp2) = (*hp, *lp);
+                    for i in 0..n {
+                        v_band[i] = lp2.step(hp2.step(v2[i]));
+                    }
+                    (*hp, *lp) = (hp2, lp2);
+                }
             }
-            (self.v_hp, self.v_lp) = (hp, lp);
         }
     }
 }
@@ -373,31 +533,44 @@ impl FilterSet {
 mod tests {
     use super::*;
 
-    /// Steady-state gain of a cascade of sections at f, measured by running a
-    /// unit sine through them (the online filter itself) and comparing RMS
-    /// over whole periods after the transient.
-    fn measured_gain(sections: &[Analog], f: f64, dt: f64) -> f64 {
-        let mut secs: Vec<Section<f64>> = sections
-            .iter()
-            .map(|a| Section::gather(|_| a.discretise(dt)))
-            .collect();
-        // 30 s of transient (0.4 Hz corner), then 100 periods... at least 10 s.
-        let settle = (30.0 / dt) as usize;
+    /// a_wk, a_wd and v_band of a2 and v2 with their gains: the filters'
+    /// run (in two calls: the states carry over) times [`Design::gains`].
+    fn weighted(dt: f64, v_lo: f64, a2: &[f64], v2: &[f64]) -> [Vec<f64>; 3] {
+        let design = Design::new(dt, v_lo);
+        let mut f = Filters::<f64>::new(|_| design);
+        let n = a2.len();
+        let (mut wk, mut wd, mut vb) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let h = n / 2;
+        for (lo, hi) in [(0, h), (h, n)] {
+            f.run(
+                FilterSet::ALL,
+                &a2[lo..hi],
+                &v2[lo..hi],
+                &mut wk[lo..hi],
+                &mut wd[lo..hi],
+                &mut vb[lo..hi],
+            );
+        }
+        let g = design.gains();
+        for (out, g) in [(&mut wk, g.wk), (&mut wd, g.wd), (&mut vb, g.v_band)] {
+            out.iter_mut().for_each(|y| *y *= g);
+        }
+        [wk, wd, vb]
+    }
+
+    /// Steady-state gain at f of output `which` (0 a_wk, 1 a_wd: of a2; 2
+    /// v_band: of v2), measured by running a unit sine through the filters
+    /// and comparing RMS over whole periods after the transient.
+    fn measured_gain(which: usize, f: f64, dt: f64, v_lo: f64, settle_s: f64) -> f64 {
+        let settle = (settle_s / dt) as usize;
         let periods = (10.0 * f).ceil().max(100.0);
         let n = (periods / (f * dt)).round() as usize;
-        let (mut sy, mut sx) = (0.0, 0.0);
-        for k in 0..settle + n {
-            let x = (std::f64::consts::TAU * f * k as f64 * dt).sin();
-            let mut y = x;
-            for s in secs.iter_mut() {
-                y = s.step(y);
-            }
-            if k >= settle {
-                sy += y * y;
-                sx += x * x;
-            }
-        }
-        (sy / sx).sqrt()
+        let x: Vec<f64> = (0..settle + n)
+            .map(|k| (std::f64::consts::TAU * f * k as f64 * dt).sin())
+            .collect();
+        let y = &weighted(dt, v_lo, &x, &x)[which];
+        let (sy, sx) = (y[settle..].iter(), x[settle..].iter());
+        (sy.map(|y| y * y).sum::<f64>() / sx.map(|x| x * x).sum::<f64>()).sqrt()
     }
 
     #[test]
@@ -406,19 +579,18 @@ mod tests {
         // Wk 1 Hz 482, 4 Hz 967, 8 Hz 1036, 16 Hz 768.6 ≈ 769;
         // Wd 1 Hz 1011, 2 Hz 890, 8 Hz 253.
         let dt = 1e-4;
-        let wk = sections(&WK);
-        let wd = sections(&WD);
         let cases = [
-            (&wk, 1.0, 0.482),
-            (&wk, 4.0, 0.967),
-            (&wk, 8.0, 1.036),
-            (&wk, 16.0, 0.769),
-            (&wd, 1.0, 1.011),
-            (&wd, 2.0, 0.890),
-            (&wd, 8.0, 0.253),
+            (0, 1.0, 0.482),
+            (0, 4.0, 0.967),
+            (0, 8.0, 1.036),
+            (0, 16.0, 0.769),
+            (1, 1.0, 1.011),
+            (1, 2.0, 0.890),
+            (1, 8.0, 0.253),
         ];
-        for (secs, f, want) in cases {
-            let got = measured_gain(secs, f, dt);
+        for (which, f, want) in cases {
+            // 30 s of transient (the 0.4 Hz corner).
+            let got = measured_gain(which, f, dt, 10.0, 30.0);
             let err = (got - want).abs() / want;
             // Measured: at most 9.8e-4 (Wk at 1 Hz; the tables round to three digits).
             assert!(err < 2e-3, "{f} Hz: {got} vs {want} ({err:e})");
@@ -431,19 +603,7 @@ mod tests {
         // edge is two decades away.
         for dt in [1e-4, 2.5e-4] {
             for (lo, f) in [(10.0, 10.0), (2.0, 2.0), (10.0, 1000.0)] {
-                let mut filt = Filters::<f64>::new(dt, |_| lo);
-                let settle = (20.0 / dt) as usize;
-                let n = ((20.0f64).max(200.0 / f) / dt) as usize;
-                let (mut sy, mut sx) = (0.0, 0.0);
-                for k in 0..settle + n {
-                    let x = (std::f64::consts::TAU * f * k as f64 * dt).sin();
-                    let y = filt.step(0.0, x).v_band;
-                    if k >= settle {
-                        sy += y * y;
-                        sx += x * x;
-                    }
-                }
-                let gain = (sy / sx).sqrt();
+                let gain = measured_gain(2, f, dt, lo, 20.0);
                 let err = (gain * std::f64::consts::SQRT_2 - 1.0).abs();
                 // Measured: at most 4.4e-9, the other edge's own
                 // 1/sqrt(1 + (10/1000)^4) (prewarping puts each edge exactly).
@@ -453,12 +613,67 @@ mod tests {
     }
 
     #[test]
+    fn the_normalised_sections_equal_the_cascade_of_the_design() {
+        // Each output against the design's sections run one after another
+        // in direct form with their gains (Biquad::response: another
+        // arrangement of the same difference equations), on a broadband
+        // signal; v2 at a step where the ISO 10816 edges are Butterworth
+        // sections, and at one where the high-pass edge (10 Hz) is beyond
+        // Nyquist in one lane and the low-pass edge in all: the general
+        // sections, the identity there.
+        let signal = |n: usize, dt: f64| -> Vec<f64> {
+            (0..n)
+                .map(|k| {
+                    let t = k as f64 * dt;
+                    (7.0 * t).sin() + 0.3 * (230.0 * t).cos() + 0.05 * (2900.0 * t).sin()
+                })
+                .collect()
+        };
+        for (dt, v_lo, edges) in [(1e-4, 10.0, true), (1e-4, 2.0, true), (0.06, 10.0, false)] {
+            let n = if edges { 40_000 } else { 400 };
+            let x = signal(n, dt);
+            let d = Design::new(dt, v_lo);
+            let lanes = Filters::<f64>::new(|_| d);
+            assert_eq!(matches!(lanes.v, VBand::Edges(..)), edges, "dt {dt}");
+            let cascade = |secs: &[Biquad]| {
+                secs.iter().fold(x.clone(), |y, s| s.response(&y))
+            };
+            let want = [
+                cascade(&[d.band_hp, d.band_lp, d.wk_t, d.wk_s]),
+                cascade(&[d.band_hp, d.band_lp, d.wd_t]),
+                cascade(&[d.v_hp, d.v_lp]),
+            ];
+            let got = weighted(dt, v_lo, &x, &x);
+            for (which, (g, w)) in got.iter().zip(&want).enumerate() {
+                let scale = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                assert!(scale > 0.0);
+                let err = g.iter().zip(w).fold(0.0f64, |m, (g, w)| m.max((g - w).abs()));
+                // Measured: at most 2.7e-11 of the output's peak (a_wd;
+                // the 0.4 Hz poles near z = 1 amplify the roundoff).
+                assert!(err <= 1e-10 * scale, "dt {dt}, output {which}: {err:e} of {scale:e}");
+            }
+            if !edges {
+                // 0.06 s: Nyquist 8.3 Hz, both v edges beyond it: v_band = v2.
+                assert_eq!(got[2], x);
+            }
+        }
+        // One lane's v edge beyond Nyquist, another's not: the general path.
+        let dt = 0.1;
+        let designs = [Design::new(dt, 10.0), Design::new(dt, 2.0)];
+        let f = Filters::<crate::real::Lanes<2>>::new(|l| designs[l % 2]);
+        assert!(matches!(f.v, VBand::General(..)));
+        assert_eq!(designs[0].v_hp, IDENTITY);
+        assert_ne!(designs[1].v_hp, IDENTITY);
+    }
+
+    #[test]
     fn run_makes_only_the_wanted_outputs_with_the_bits_of_all() {
         let dt = 1e-4;
         let a2: Vec<f64> = (0..64).map(|k| (0.01 * k as f64).sin()).collect();
         let v2: Vec<f64> = (0..64).map(|k| (0.02 * k as f64).cos()).collect();
         let outputs = |want: FilterSet| {
-            let mut f = Filters::<f64>::new(dt, |_| 10.0);
+            let d = Design::new(dt, 10.0);
+            let mut f = Filters::<f64>::new(|_| d);
             let (mut wk, mut wd, mut vb) = (vec![-7.0; 64], vec![-7.0; 64], vec![-7.0; 64]);
             // Two calls: the sections' states carry over.
             f.run(
