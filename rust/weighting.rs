@@ -12,11 +12,12 @@
 //!
 //! Each analog section is discretised by the bilinear transform
 //! s = k·(1 − z⁻¹)/(1 + z⁻¹), stable at any dt, and run in transposed direct
-//! form II: the ISO 2631-1 sections with k = 2/dt (scipy.signal.bilinear's),
-//! the ISO 10816 band edges prewarped at their frequency, k = ω/tan(ω·dt/2)
-//! (scipy.signal.butter's with fs), so the band is 10–1000 Hz at any dt; an
-//! edge at or beyond the Nyquist frequency is left out (the sampling already
-//! removes what it would).
+//! form II with its numerator scaled to a leading 1 (the gains are applied
+//! by the metrics, once: README §Metrics): the ISO 2631-1 sections with
+//! k = 2/dt (scipy.signal.bilinear's), the ISO 10816 band edges prewarped at
+//! their frequency, k = ω/tan(ω·dt/2) (scipy.signal.butter's with fs), so the
+//! band is 10–1000 Hz at any dt; an edge at or beyond the Nyquist frequency
+//! is left out (the sampling already removes what it would).
 
 use crate::real::Real;
 
