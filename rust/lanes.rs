@@ -225,54 +225,37 @@ use variant_avx2::run_avx2;
 use variant_avx512::run_avx512;
 use variant_portable::run_portable;
 
-#[cfg(target_arch = "x86_64")]
-mod variant_avx512 {
-    use super::*;
+// One variant: `kernel::run` at lane type `$lanes`, compiled with
+// `$feature` (safe to call only on a CPU that has it: the callers check).
+macro_rules! variant {
+    ($(#[$cfg:meta])* $module:ident, $name:ident, $lanes:ty $(, $feature:literal)?) => {
+        $(#[$cfg])*
+        mod $module {
+            use super::*;
 
-    #[target_feature(enable = "avx512f,fma")]
-    pub(super) unsafe fn run_avx512<
-        const N: usize,
-        const ONE: bool,
-        const SPRING: bool,
-        const LEAN: u8,
-    >(
-        block: &[&Scenario],
-        tables: Option<&[&BaseTable]>,
-    ) -> Vec<SimResult> {
-        kernel::run::<F64x16, N, ONE, SPRING, true, LEAN>(block, tables, None)
-    }
+            $(#[target_feature(enable = $feature)])?
+            pub(super) fn $name<const N: usize, const ONE: bool, const SPRING: bool, const LEAN: u8>(
+                block: &[&Scenario],
+                tables: Option<&[&BaseTable]>,
+            ) -> Vec<SimResult> {
+                kernel::run::<$lanes, N, ONE, SPRING, true, LEAN>(block, tables, None)
+            }
+        }
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-mod variant_avx2 {
-    use super::*;
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn run_avx2<
-        const N: usize,
-        const ONE: bool,
-        const SPRING: bool,
-        const LEAN: u8,
-    >(
-        block: &[&Scenario],
-        tables: Option<&[&BaseTable]>,
-    ) -> Vec<SimResult> {
-        kernel::run::<F64x8, N, ONE, SPRING, true, LEAN>(block, tables, None)
-    }
-}
-
-mod variant_portable {
-    use super::*;
-
-    pub(super) fn run_portable<
-        const N: usize,
-        const ONE: bool,
-        const SPRING: bool,
-        const LEAN: u8,
-    >(
-        block: &[&Scenario],
-        tables: Option<&[&BaseTable]>,
-    ) -> Vec<SimResult> {
-        kernel::run::<Lanes<8>, N, ONE, SPRING, true, LEAN>(block, tables, None)
-    }
-}
+variant!(
+    #[cfg(target_arch = "x86_64")]
+    variant_avx512,
+    run_avx512,
+    F64x16,
+    "avx512f,fma"
+);
+variant!(
+    #[cfg(target_arch = "x86_64")]
+    variant_avx2,
+    run_avx2,
+    F64x8,
+    "avx2,fma"
+);
+variant!(variant_portable, run_portable, Lanes<8>);

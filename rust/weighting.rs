@@ -298,14 +298,12 @@ impl<R: Real, const HIGH: bool> Edge<R, HIGH> {
     /// (a numerator of exactly 1, ∓2, 1: a band edge below Nyquist).
     pub fn gather(c: impl Fn(usize) -> Biquad) -> Option<Self> {
         let b1 = if HIGH { -2.0 } else { 2.0 };
-        (0..R::WIDTH)
-            .all(|l| c(l).b == [b1, 1.0])
-            .then(|| Edge {
-                na1: R::from_fn(|l| -c(l).a[0]),
-                na2: R::from_fn(|l| -c(l).a[1]),
-                s1: R::splat(0.0),
-                s2: R::splat(0.0),
-            })
+        (0..R::WIDTH).all(|l| c(l).b == [b1, 1.0]).then(|| Edge {
+            na1: R::from_fn(|l| -c(l).a[0]),
+            na2: R::from_fn(|l| -c(l).a[1]),
+            s1: R::splat(0.0),
+            s2: R::splat(0.0),
+        })
     }
 
     #[inline(always)]
@@ -636,9 +634,7 @@ mod tests {
             let d = Design::new(dt, v_lo);
             let lanes = Filters::<f64>::new(|_| d);
             assert_eq!(matches!(lanes.v, VBand::Edges(..)), edges, "dt {dt}");
-            let cascade = |secs: &[Biquad]| {
-                secs.iter().fold(x.clone(), |y, s| s.response(&y))
-            };
+            let cascade = |secs: &[Biquad]| secs.iter().fold(x.clone(), |y, s| s.response(&y));
             let want = [
                 cascade(&[d.band_hp, d.band_lp, d.wk_t, d.wk_s]),
                 cascade(&[d.band_hp, d.band_lp, d.wd_t]),
@@ -648,10 +644,16 @@ mod tests {
             for (which, (g, w)) in got.iter().zip(&want).enumerate() {
                 let scale = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 assert!(scale > 0.0);
-                let err = g.iter().zip(w).fold(0.0f64, |m, (g, w)| m.max((g - w).abs()));
+                let err = g
+                    .iter()
+                    .zip(w)
+                    .fold(0.0f64, |m, (g, w)| m.max((g - w).abs()));
                 // Measured: at most 2.7e-11 of the output's peak (a_wd;
                 // the 0.4 Hz poles near z = 1 amplify the roundoff).
-                assert!(err <= 1e-10 * scale, "dt {dt}, output {which}: {err:e} of {scale:e}");
+                assert!(
+                    err <= 1e-10 * scale,
+                    "dt {dt}, output {which}: {err:e} of {scale:e}"
+                );
             }
             if !edges {
                 // 0.06 s: Nyquist 8.3 Hz, both v edges beyond it: v_band = v2.
