@@ -52,23 +52,15 @@ def kernel_worker(steps: int) -> None:
 
 
 def chunks_worker(config: str) -> None:
-    import warnings
+    sys.path.insert(0, str(HERE))
+    from paper_chunks import chunk_runs
 
-    from mrsweep.config import load_config
-    from mrsweep.grid import ChunkPlan
-    from mrsweep.runner import _batch, default_chunk_size
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cfg = load_config(config)
-    plan = list(ChunkPlan.of(cfg.cases, default_chunk_size(cfg, 2)))
-    print(json.dumps([cfg.chunk(a, b).case.name for a, b in plan]), flush=True)
+    _, runs = chunk_runs(config)
+    print(json.dumps([name for name, _, _ in runs]), flush=True)
     for line in sys.stdin:
-        a, b = plan[json.loads(line)]
-        ch = cfg.chunk(a, b)
-        c = ch.case
+        run = runs[json.loads(line)][2]
         t = time.thread_time()
-        _batch(c.options, c.params, ch.columns, ch.seed, c.arrays or None)
+        run()
         print(json.dumps(time.thread_time() - t), flush=True)
 
 

@@ -20,31 +20,42 @@ from mrsweep.grid import ChunkPlan
 from mrsweep.runner import _batch, default_chunk_size
 
 
+def chunk_runs(config: str, jobs: int = 2, chunk_size: int | None = None):
+    """The chunks `mrsweep run -j JOBS` makes of a config: the chunk size and,
+    per chunk, (case name, scenarios, run), where run() computes the chunk
+    through the core and returns its output."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_config(config)
+    size = chunk_size or default_chunk_size(cfg, jobs)
+
+    def runner(start: int, stop: int):
+        ch = cfg.chunk(start, stop)
+        c = ch.case
+        return c.name, stop - start, lambda: _batch(
+            c.options, c.params, ch.columns, ch.seed, c.arrays or None
+        )
+
+    return size, [runner(a, b) for a, b in ChunkPlan.of(cfg.cases, size)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--chunk-size", type=int)
     a = ap.parse_args()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cfg = load_config(a.config)
-    size = a.chunk_size or default_chunk_size(cfg, a.jobs)
-    plan = ChunkPlan.of(cfg.cases, size)
-    print(f"chunk size {size}, {len(plan)} chunks")
+    size, runs = chunk_runs(a.config, a.jobs, a.chunk_size)
+    print(f"chunk size {size}, {len(runs)} chunks")
     total, steps = 0.0, 0
-    for i, (start, stop) in enumerate(plan):
-        ch = cfg.chunk(start, stop)
-        c = ch.case
+    for i, (name, scenarios, run) in enumerate(runs):
         t = time.thread_time()
-        out = _batch(c.options, c.params, ch.columns, ch.seed, c.arrays or None)
+        out = run()
         took = time.thread_time() - t
         total += took
         steps += int(out["steps"])
         rate = out["steps"] / took / 1e6 if took > 0 else float("nan")
-        print(
-            f"{i:4d} {c.name:28s} {stop - start:6d} scenarios {took:7.3f} s {rate:7.1f} M steps/s"
-        )
+        print(f"{i:4d} {name:28s} {scenarios:6d} scenarios {took:7.3f} s {rate:7.1f} M steps/s")
     print(f"total {total:.2f} s, {steps / total / 1e6:.1f} M steps/s")
 
 
