@@ -4,6 +4,7 @@ each in turn (A B, then B A, …), and the median of the per-pair ratios.
 
     python benches/pair_ab.py --a /path/a-venv/bin/python --b /path/b-venv/bin/python \\
         [--pairs 20] [--isa avx2] kernel                  # the bench case's kernel (every column; the C reference's 3)
+                                                          # (A may be the baseline build: its row only)
     python benches/pair_ab.py --a … --b … [--rounds 5] chunks [examples/paper.toml]   # a config's chunks
 
 Why: on a shared VM the CPU's speed moves by 2× within seconds (seen on the
@@ -40,7 +41,10 @@ def kernel_worker(steps: int) -> None:
         top = peers.bench_toml(steps)
         if cols:
             top.setdefault("metrics", {})["columns"] = cols
-        cfg, _ = peers.load_bench(steps, top)
+        try:
+            cfg, _ = peers.load_bench(steps, top)
+        except ValueError:  # a build before metrics.columns (the baseline): not its row
+            continue
         runs[name] = (peers.kernel_runner(cfg, cfg.n_scenarios), cfg.n_scenarios)
         runs[name][0]()
     print(json.dumps(list(runs)), flush=True)
@@ -134,7 +138,7 @@ def main() -> None:
     wa, wb = Worker(a.a, args, a.isa or None), Worker(a.b, args, a.isa or None)
     print(f"A = {a.a}\nB = {a.b}\nMRSWEEP_ISA={a.isa or '(best)'}")
     if a.what == "kernel":
-        for row in wa.jobs:
+        for row in [r for r in wa.jobs if r in wb.jobs]:
             xs, ys = pairs_of(wa, wb, row, a.pairs)
             r = [y / x for x, y in zip(xs, ys)]
             print(
