@@ -291,9 +291,10 @@ def test_every_metric_is_its_definition_on_the_recorded_trace():
         # Measured: at most 2.1e-15 relative (summation order, fused multiply-adds).
         assert m[name] == pytest.approx(value, rel=2e-14, nan_ok=True), name
     for name, value in standards.items():
-        # Measured: at most 9.7e-11 relative (crest_factor; scipy's bilinear
-        # rounds its coefficients otherwise, and the 0.4 Hz poles sit near z = 1).
-        assert m[name] == pytest.approx(value, rel=9e-10), name
+        # Measured: at most 1.9e-11 relative (9.7e-11 before the sections
+        # were normalised; scipy's bilinear rounds its coefficients otherwise,
+        # and the 0.4 Hz poles sit near z = 1).
+        assert m[name] == pytest.approx(value, rel=2e-10), name
 
 
 def _standards_from_trace(tr, dt: float, first: int) -> dict[str, float]:
