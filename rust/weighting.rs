@@ -281,16 +281,44 @@ impl Design {
     }
 }
 
-/// A 2nd-order Butterworth edge, (1 ∓ 2z⁻¹ + z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²)
-/// (high-pass: −2), in transposed direct form II: two multiplications per
-/// sample, the numerator's ±2 and 1 as additions. The coefficients are
-/// stored negated so each feedback term is one fused multiply-add.
+/// What every section shares: its poles, stored negated so each feedback
+/// term is one fused multiply-add, and its two delay states (transposed
+/// direct form II).
 #[derive(Debug, Clone, Copy)]
-pub struct Edge<R: Real, const HIGH: bool> {
+struct Poles<R: Real> {
     na1: R,
     na2: R,
     s1: R,
     s2: R,
+}
+
+impl<R: Real> Poles<R> {
+    fn gather(c: &impl Fn(usize) -> Biquad) -> Self {
+        Poles {
+            na1: R::from_fn(|l| -c(l).a[0]),
+            na2: R::from_fn(|l| -c(l).a[1]),
+            s1: R::splat(0.0),
+            s2: R::splat(0.0),
+        }
+    }
+
+    /// One sample: y = x + s1 (the numerator's leading 1), then the states
+    /// from `t1` (s2 plus the numerator's z⁻¹ term) and `n2` (its z⁻² term).
+    #[inline(always)]
+    fn step(&mut self, x: R, t1: R, n2: R) -> R {
+        let y = x + self.s1;
+        self.s1 = self.na1.mul_add(y, t1);
+        self.s2 = self.na2.mul_add(y, n2);
+        y
+    }
+}
+
+/// A 2nd-order Butterworth edge, (1 ∓ 2z⁻¹ + z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²)
+/// (high-pass: −2): two multiplications per sample, the numerator's ±2
+/// and 1 as additions.
+#[derive(Debug, Clone, Copy)]
+pub struct Edge<R: Real, const HIGH: bool> {
+    poles: Poles<R>,
 }
 
 impl<R: Real, const HIGH: bool> Edge<R, HIGH> {
@@ -299,21 +327,15 @@ impl<R: Real, const HIGH: bool> Edge<R, HIGH> {
     pub fn gather(c: impl Fn(usize) -> Biquad) -> Option<Self> {
         let b1 = if HIGH { -2.0 } else { 2.0 };
         (0..R::WIDTH).all(|l| c(l).b == [b1, 1.0]).then(|| Edge {
-            na1: R::from_fn(|l| -c(l).a[0]),
-            na2: R::from_fn(|l| -c(l).a[1]),
-            s1: R::splat(0.0),
-            s2: R::splat(0.0),
+            poles: Poles::gather(&c),
         })
     }
 
     #[inline(always)]
     pub fn step(&mut self, x: R) -> R {
-        let y = x + self.s1;
-        let x2 = x + x;
-        let t = if HIGH { self.s2 - x2 } else { self.s2 + x2 };
-        self.s1 = self.na1.mul_add(y, t);
-        self.s2 = self.na2.mul_add(y, x);
-        y
+        let (x2, s2) = (x + x, self.poles.s2);
+        let t1 = if HIGH { s2 - x2 } else { s2 + x2 };
+        self.poles.step(x, t1, x)
     }
 }
 
@@ -323,43 +345,31 @@ impl<R: Real, const HIGH: bool> Edge<R, HIGH> {
 #[derive(Debug, Clone, Copy)]
 pub struct Transition<R: Real> {
     r: R,
-    na1: R,
-    na2: R,
-    s1: R,
-    s2: R,
+    poles: Poles<R>,
 }
 
 impl<R: Real> Transition<R> {
     pub fn gather(c: impl Fn(usize) -> Biquad) -> Self {
         Transition {
             r: R::from_fn(|l| c(l).b[1]),
-            na1: R::from_fn(|l| -c(l).a[0]),
-            na2: R::from_fn(|l| -c(l).a[1]),
-            s1: R::splat(0.0),
-            s2: R::splat(0.0),
+            poles: Poles::gather(&c),
         }
     }
 
     #[inline(always)]
     pub fn step(&mut self, x: R) -> R {
         let rx = self.r * x;
-        let y = x + self.s1;
-        self.s1 = self.na1.mul_add(y, (self.s2 + x) + rx);
-        self.s2 = self.na2.mul_add(y, rx);
-        y
+        self.poles.step(x, (self.poles.s2 + x) + rx, rx)
     }
 }
 
-/// Any normalised section (1 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²), in
-/// transposed direct form II: four multiplications per sample.
+/// Any normalised section (1 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²):
+/// four multiplications per sample.
 #[derive(Debug, Clone, Copy)]
 pub struct Section<R: Real> {
     b1: R,
     b2: R,
-    na1: R,
-    na2: R,
-    s1: R,
-    s2: R,
+    poles: Poles<R>,
 }
 
 impl<R: Real> Section<R> {
@@ -367,19 +377,14 @@ impl<R: Real> Section<R> {
         Section {
             b1: R::from_fn(|l| c(l).b[0]),
             b2: R::from_fn(|l| c(l).b[1]),
-            na1: R::from_fn(|l| -c(l).a[0]),
-            na2: R::from_fn(|l| -c(l).a[1]),
-            s1: R::splat(0.0),
-            s2: R::splat(0.0),
+            poles: Poles::gather(&c),
         }
     }
 
     #[inline(always)]
     pub fn step(&mut self, x: R) -> R {
-        let y = x + self.s1;
-        self.s1 = self.na1.mul_add(y, self.b1.mul_add(x, self.s2));
-        self.s2 = self.na2.mul_add(y, self.b2 * x);
-        y
+        let t1 = self.b1.mul_add(x, self.poles.s2);
+        self.poles.step(x, t1, self.b2 * x)
     }
 }
 
