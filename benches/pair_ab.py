@@ -3,7 +3,7 @@ per build (each imports its own ``mrsweep._core``), the same job sent to
 each in turn (A B, then B A, …), and the median of the per-pair ratios.
 
     python benches/pair_ab.py --a /path/a-venv/bin/python --b /path/b-venv/bin/python \\
-        [--pairs 20] [--isa avx2] kernel                  # the bench case's kernel (every column; the C reference's 3)
+        [--pairs 20] [--isa avx2] [--c PY] kernel         # the bench case's kernel (every column; the C reference's 3)
                                                           # (A may be the baseline build: its row only)
     python benches/pair_ab.py --a … --b … [--rounds 5] chunks [examples/paper.toml]   # a config's chunks
 
@@ -20,6 +20,7 @@ pass over every chunk (which builds the base-motion tables).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import statistics
@@ -110,6 +111,17 @@ def pairs_of(a: Worker, b: Worker, job: object, n: int) -> tuple[list[float], li
     return xs, ys
 
 
+def triples_of(ws: list[Worker], job: object, n: int) -> list[list[float]]:
+    """n runs of each of three workers, each round in another of the six
+    orders: every build runs first, second and last equally often."""
+    orders = list(itertools.permutations(range(3)))
+    out: list[list[float]] = [[], [], []]
+    for k in range(n):
+        for i in orders[k % 6]:
+            out[i].append(ws[i].run(job))
+    return out
+
+
 def spread(r: list[float]) -> str:
     if len(r) < 4:
         return f"[{min(r):.3f}–{max(r):.3f}]"
@@ -127,6 +139,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--a", required=True, help="build A's python")
     ap.add_argument("--b", required=True, help="build B's python")
+    ap.add_argument("--c", help="kernel: a third build C, in triples with A and B")
     ap.add_argument("--isa", default="avx2", help="MRSWEEP_ISA for both ('' = the best)")
     ap.add_argument("--pairs", type=int, default=20, help="kernel: pairs per row")
     ap.add_argument("--steps", type=int, default=20000, help="kernel: steps per scenario")
@@ -137,7 +150,18 @@ def main() -> None:
     args = ["kernel", str(a.steps)] if a.what == "kernel" else ["chunks", a.config]
     wa, wb = Worker(a.a, args, a.isa or None), Worker(a.b, args, a.isa or None)
     print(f"A = {a.a}\nB = {a.b}\nMRSWEEP_ISA={a.isa or '(best)'}")
-    if a.what == "kernel":
+    wc = Worker(a.c, args, a.isa or None) if a.c and a.what == "kernel" else None
+    if wc:
+        print(f"C = {a.c}")
+        for row in [r for r in wa.jobs if r in wb.jobs and r in wc.jobs]:
+            xs, ys, zs = triples_of([wa, wb, wc], row, a.pairs)
+            rates = " ".join(f"{n} {statistics.median(v):.1f}" for n, v in zip("ABC", (xs, ys, zs)))
+            print(f"{row}: {rates} M steps/s; {a.pairs} triples")
+            for name, num, den in (("B/A", ys, xs), ("C/A", zs, xs), ("C/B", zs, ys)):
+                r = [y / x for x, y in zip(den, num)]
+                print(f"  {name} {statistics.median(r):.3f} {spread(r)}")
+        wc.close()
+    elif a.what == "kernel":
         for row in [r for r in wa.jobs if r in wb.jobs]:
             xs, ys = pairs_of(wa, wb, row, a.pairs)
             r = [y / x for x, y in zip(xs, ys)]
