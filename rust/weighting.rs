@@ -173,19 +173,6 @@ impl Analog {
     }
 }
 
-/// The analog sections of a weighting, in order.
-pub fn sections(wt: &Weighting) -> Vec<Analog> {
-    let mut out = vec![
-        Analog::highpass(wt.f1),
-        Analog::lowpass(wt.f2),
-        Analog::transition(wt.f3, wt.f4, wt.q4),
-    ];
-    if wt.f5.is_finite() {
-        out.push(Analog::step(wt.f5, wt.q5, wt.f6, wt.q6));
-    }
-    out
-}
-
 /// A digital second-order section
 /// y = gain·(1 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²) x: its numerator
 /// normalised to a leading 1, so the filters run without the gain (one
