@@ -99,25 +99,14 @@ class Worker:
         self.p.wait()
 
 
-def pairs_of(a: Worker, b: Worker, job: object, n: int) -> tuple[list[float], list[float]]:
-    xs, ys = [], []
+def rounds_of(ws: list[Worker], job: object, n: int) -> list[list[float]]:
+    """n runs of each worker, each round in the next of their orders (two
+    builds: A B, B A, …; three: the six orders in turn), so every build runs
+    first and last equally often."""
+    orders = list(itertools.permutations(range(len(ws))))
+    out: list[list[float]] = [[] for _ in ws]
     for k in range(n):
-        if k % 2 == 0:
-            x, y = a.run(job), b.run(job)
-        else:
-            y, x = b.run(job), a.run(job)
-        xs.append(x)
-        ys.append(y)
-    return xs, ys
-
-
-def triples_of(ws: list[Worker], job: object, n: int) -> list[list[float]]:
-    """n runs of each of three workers, each round in another of the six
-    orders: every build runs first, second and last equally often."""
-    orders = list(itertools.permutations(range(3)))
-    out: list[list[float]] = [[], [], []]
-    for k in range(n):
-        for i in orders[k % 6]:
+        for i in orders[k % len(orders)]:
             out[i].append(ws[i].run(job))
     return out
 
@@ -150,32 +139,26 @@ def main() -> None:
     args = ["kernel", str(a.steps)] if a.what == "kernel" else ["chunks", a.config]
     wa, wb = Worker(a.a, args, a.isa or None), Worker(a.b, args, a.isa or None)
     print(f"A = {a.a}\nB = {a.b}\nMRSWEEP_ISA={a.isa or '(best)'}")
-    wc = Worker(a.c, args, a.isa or None) if a.c and a.what == "kernel" else None
-    if wc:
+    ws = [wa, wb]
+    if a.c and a.what == "kernel":
+        ws.append(Worker(a.c, args, a.isa or None))
         print(f"C = {a.c}")
-        for row in [r for r in wa.jobs if r in wb.jobs and r in wc.jobs]:
-            xs, ys, zs = triples_of([wa, wb, wc], row, a.pairs)
-            rates = " ".join(f"{n} {statistics.median(v):.1f}" for n, v in zip("ABC", (xs, ys, zs)))
-            print(f"{row}: {rates} M steps/s; {a.pairs} triples")
-            for name, num, den in (("B/A", ys, xs), ("C/A", zs, xs), ("C/B", zs, ys)):
-                r = [y / x for x, y in zip(den, num)]
-                print(f"  {name} {statistics.median(r):.3f} {spread(r)}")
-        wc.close()
-    elif a.what == "kernel":
-        for row in [r for r in wa.jobs if r in wb.jobs]:
-            xs, ys = pairs_of(wa, wb, row, a.pairs)
-            r = [y / x for x, y in zip(xs, ys)]
-            print(
-                f"{row}: A {statistics.median(xs):.1f}, B {statistics.median(ys):.1f} M steps/s; "
-                f"B/A {statistics.median(r):.3f} {spread(r)}, {a.pairs} pairs"
-            )
+    if a.what == "kernel":
+        names = "ABC"[: len(ws)]
+        for row in [r for r in wa.jobs if all(r in w.jobs for w in ws)]:
+            rates = rounds_of(ws, row, a.pairs)
+            med = " ".join(f"{n} {statistics.median(v):.1f}" for n, v in zip(names, rates))
+            print(f"{row}: {med} M steps/s; {a.pairs} rounds")
+            for (i, d), (j, u) in itertools.combinations(enumerate(names), 2):
+                r = [y / x for x, y in zip(rates[i], rates[j])]
+                print(f"  {u}/{d} {statistics.median(r):.3f} {spread(r)}")
     else:
         for i in range(len(wa.jobs)):  # warm-up: every chunk once (tables)
             wa.run(i)
             wb.run(i)
         ta, tb = [], []
         for i, name in enumerate(wa.jobs):
-            xs, ys = pairs_of(wa, wb, i, a.rounds)
+            xs, ys = rounds_of(ws, i, a.rounds)
             ta.append(xs)
             tb.append(ys)
             r = [x / y for x, y in zip(xs, ys)]
@@ -185,8 +168,8 @@ def main() -> None:
             )
         per = [sum(x[k] for x in ta) / sum(y[k] for y in tb) for k in range(a.rounds)]
         print(f"all chunks: A/B {statistics.median(per):.3f} {spread(per)} over {a.rounds} rounds")
-    wa.close()
-    wb.close()
+    for w in ws:
+        w.close()
 
 
 if __name__ == "__main__":
