@@ -85,18 +85,21 @@ pub fn rk4_step<R: Real, const N: usize, S: Stage<R, N>>(
     // The weighted sum ((k1 + 2 k2) + 2 k3) + k4 is built as the stages
     // come (the same operations in the same order), so only it and the
     // latest stage are live, not k1..k3 (registers for the lane blocks).
+    // Each `+ 2 k` is one fused multiply-add: 2 k is exact, so the fused
+    // and the separate forms round alike (one operation instead of two:
+    // the compiler writes 2 k as k + k, then adds).
     for i in 0..N {
         tmp[i] = half.mul_add(k1[i], x[i]);
     }
     f.eval(&tmp, false, &mut k);
     let mut sum = *k1;
     for i in 0..N {
-        sum[i] = k1[i] + two * k[i];
+        sum[i] = two.mul_add(k[i], k1[i]);
         tmp[i] = half.mul_add(k[i], x[i]);
     }
     f.eval(&tmp, false, &mut k);
     for i in 0..N {
-        sum[i] = sum[i] + two * k[i];
+        sum[i] = two.mul_add(k[i], sum[i]);
         tmp[i] = full.mul_add(k[i], x[i]);
     }
     f.eval(&tmp, true, &mut k);

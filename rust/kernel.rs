@@ -1082,11 +1082,17 @@ pub fn run<
             // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
             // separate finiteness test.
             let limit = R::splat(DIVERGENCE_LIMIT);
-            let mut ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
-            ok = ok & x[V1].is_finite() & x[V2].is_finite();
+            let ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
+            // The other components are finite together exactly when the sum
+            // of each times 0 is 0 (x·0 is ±0 for a finite x, NaN for NaN
+            // and ±∞): n + 1 operations for n components, instead of an
+            // absolute value, a comparison and a mask AND for each.
+            let mut probe = x[V1] * zero;
+            probe = x[V2].mul_add(zero, probe);
             for xi in &x[LAG..] {
-                ok = ok & xi.is_finite();
+                probe = xi.mul_add(zero, probe);
             }
+            let ok = ok & probe.eq(zero);
             // One test per step while every lane is fine (the common case); the
             // step of the first failure is then recorded lane by lane.
             if !R::all(ok) {
