@@ -430,7 +430,8 @@ impl Controller {
         if let Law::Pid(pid) = &self.law {
             (state.integral, state.filter) = (pid.integral, pid.filter);
         }
-        let cmd = consts.sample(&mut state, m, noise, noise_v1);
+        let noise = (self.noise_rms > 0.0).then_some((noise, noise_v1));
+        let cmd = consts.sample(&mut state, m, noise);
         if let Law::Pid(pid) = &mut self.law {
             (pid.integral, pid.filter) = (state.integral, state.filter);
         }
@@ -906,13 +907,18 @@ impl<R: Real> LawConsts<R> {
     }
 
     /// One sample of every lane's law on the (delayed) measurement `m` with
-    /// the sensor noise drawn for it; returns the new command.
+    /// the sensor noise drawn for it (v2's or the PID measure's, then v1's;
+    /// `None` without sensor noise); returns the new command.
     #[inline(always)]
-    pub fn sample(&self, pid: &mut PidState<R>, m: &Measurement<R>, noise: R, noise_v1: R) -> R {
+    pub fn sample(&self, pid: &mut PidState<R>, m: &Measurement<R>, noise: Option<(R, R)>) -> R {
+        // Without noise nothing is added: x + 0 is not x for x = −0, so the
+        // compiler keeps an addition of zeros (one operation per signal).
+        let noisy = |x: R, n: Option<R>| n.map_or(x, |n| x + n);
+        let (noise_v2, noise_v1) = (noise.map(|n| n.0), noise.map(|n| n.1));
         let r = &self.range;
         let mut cmd = self.command;
         if self.any_pid {
-            let e = -(self.pid.measure(m) + noise);
+            let e = -noisy(self.pid.measure(m), noise_v2);
             let u = self.pid.step(pid, e, self.period, r.lo, r.hi);
             cmd = if self.any_passive {
                 R::select(self.passive, cmd, u)
@@ -921,19 +927,21 @@ impl<R: Real> LawConsts<R> {
             };
         }
         if self.any_semi {
-            let v2 = m.v2 + noise;
-            let v1 = m.v1 + noise_v1;
+            let v2 = noisy(m.v2, noise_v2);
+            let v1 = noisy(m.v1, noise_v1);
             let u = self.semi.command(v1, v2, r);
             cmd = R::select(self.is_semi, u, cmd);
         }
         if self.any_switch {
-            let v2 = m.v2 + noise;
-            let v1 = m.v1 + noise_v1;
+            let v2 = noisy(m.v2, noise_v2);
+            let v1 = noisy(m.v1, noise_v1);
             let u = self.switch.command(m, v1, v2, r);
             cmd = R::select(self.is_switch, u, cmd);
         }
         if self.any_model {
-            let u = self.model.command(&mut pid.model, m, noise, noise_v1, r);
+            let zero = R::splat(0.0);
+            let (n2, n1) = (noise_v2.unwrap_or(zero), noise_v1.unwrap_or(zero));
+            let u = self.model.command(&mut pid.model, m, n2, n1, r);
             cmd = R::select(self.is_model, u, cmd);
         }
         cmd

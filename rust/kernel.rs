@@ -21,7 +21,7 @@ use crate::metrics::{
     Accumulator, Block, MetricSettings, Needs, Point, StandardsBlock, Status, N_METRICS,
 };
 use crate::model::{MountConsts, LAG, V1, V2, Z1, Z2};
-use crate::real::Real;
+use crate::real::{all_finite, Real};
 use crate::scenario::{Scenario, SimResult, Trace, BLOCK, DIVERGENCE_LIMIT};
 use crate::state::K_LAG;
 use crate::weighting::{Design, FilterSet, Filters};
@@ -822,13 +822,28 @@ pub fn run<
             &EMPTY_TABLE
         }
     };
-    let mut one_at = 0usize;
+    // The shared table's samples this block reads, from one_at (set at
+    // each block's refill; here for a run with no step to refill at).
+    let (mut one_at, mut one_len) = (0usize, 0usize);
+    if ONE_TABLE {
+        one_len = per_step * BLOCK.min(n) + 1;
+        assert!(one_len <= one.z.len() && one_len <= one.v.len());
+    }
     // (z0, ż0) at half-step sample j of the current block.
     macro_rules! base_at {
         ($j:expr) => {
             if ONE_TABLE {
                 let i = one_at + $j;
-                (R::splat(one.z[i]), R::splat(one.v[i]))
+                debug_assert!($j < one_len);
+                // SAFETY: i < one_at + one_len, which the block's refill
+                // asserted is within both of the table's columns (the reads
+                // were two bounds checks each, four reads a step).
+                unsafe {
+                    (
+                        R::splat(*one.z.get_unchecked(i)),
+                        R::splat(*one.v.get_unchecked(i)),
+                    )
+                }
             } else {
                 base.at($j)
             }
@@ -871,6 +886,9 @@ pub fn run<
             let m = per_step * BLOCK.min(n - k) + 1;
             if ONE_TABLE {
                 one_at = (k / BLOCK) * one.stride;
+                // Every sample this block reads (j < m), in bounds.
+                one_len = m;
+                assert!(one_at + m <= one.z.len() && one_at + m <= one.v.len());
             } else {
                 base.refill(k, k as f64 * dt, 0.5 * h, m);
             }
@@ -882,7 +900,16 @@ pub fn run<
         for k in k0..k_end {
             let j = per_step * (k - block_start);
             let (z0, v0) = base_at!(j);
-            let force_at = |i: usize| forces.as_ref().map(|fs| fs.f[i]);
+            // (`lean` is a constant, so a lean loop has no run-time test of
+            // `forces` at its stages; LLVM did not fold `forces`, always
+            // None there, by itself: a test and branch at every stage.)
+            let force_at = |i: usize| {
+                if lean {
+                    None
+                } else {
+                    forces.as_ref().map(|fs| fs.f[i])
+                }
+            };
             // What the sensors see: the state, and m2's acceleration under the
             // command still held when the law reads it.
             // (Only when the law or the delay line will read it: without a
@@ -966,7 +993,7 @@ pub fn run<
                         noise_v1.set_lane(l, b);
                     }
                 }
-                cmd = law.sample(&mut pid, &seen, noise, noise_v1);
+                cmd = law.sample(&mut pid, &seen, noisy.then_some((noise, noise_v1)));
                 if let (true, Some(sp)) = (SPRING, &mount.spring) {
                     // The tachometer: each lane's excitation frequency now.
                     let f_exc = if sp.any_tuned {
@@ -1032,11 +1059,16 @@ pub fn run<
                 cmd,
                 lifted: out.lifted,
                 f1: out.f1,
-                force: forces.as_ref().map(|fs| (fs.f[j], fs.q[j])),
+                force: if lean {
+                    None
+                } else {
+                    forces.as_ref().map(|fs| (fs.f[j], fs.q[j]))
+                },
             });
             // Full exactly at a run's last step (k0 and BLOCK are multiples of DEFER).
             debug_assert_eq!(full, k + 1 == k0 + DEFER);
-            if let Some((tr, every)) = trace.as_mut() {
+            // (A lean block has no trace: `run` asserted it.)
+            if let (false, Some((tr, every))) = (lean, trace.as_mut()) {
                 if k % *every == 0 {
                     tr.t.push(k as f64 * dt);
                     tr.z0.push(z0.lane(0));
@@ -1069,7 +1101,11 @@ pub fn run<
                     mount: &mount,
                     mid: (zm, vm),
                     end: (ze, ve),
-                    force: forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
+                    force: if lean {
+                        None
+                    } else {
+                        forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2]))
+                    },
                     cmd,
                     kcmd,
                 };
@@ -1082,17 +1118,9 @@ pub fn run<
             // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
             // separate finiteness test.
             let limit = R::splat(DIVERGENCE_LIMIT);
-            let ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit);
-            // The other components are finite together exactly when the sum
-            // of each times 0 is 0 (x·0 is ±0 for a finite x, NaN for NaN
-            // and ±∞): n + 1 operations for n components, instead of an
-            // absolute value, a comparison and a mask AND for each.
-            let mut probe = x[V1] * zero;
-            probe = x[V2].mul_add(zero, probe);
-            for xi in &x[LAG..] {
-                probe = xi.mul_add(zero, probe);
-            }
-            let ok = ok & probe.eq(zero);
+            let ok = x[Z1].abs().le(limit)
+                & x[Z2].abs().le(limit)
+                & all_finite([x[V1], x[V2]].into_iter().chain(x[LAG..].iter().copied()));
             // One test per step while every lane is fine (the common case); the
             // step of the first failure is then recorded lane by lane.
             if !R::all(ok) {

@@ -436,6 +436,19 @@ impl<const W: usize> Real for Lanes<W> {
     }
 }
 
+/// Whether every value of `xs` is finite, lane by lane, in one operation
+/// per value and a comparison: x·0 is ±0 for a finite x and NaN for ±∞ and
+/// NaN, so the sum of the products is 0 exactly when every x is finite
+/// (`is_finite` per value costs an absolute value, a comparison and a mask
+/// AND; the step loop's divergence test runs at every step).
+#[inline(always)]
+pub fn all_finite<R: Real>(xs: impl IntoIterator<Item = R>) -> R::Mask {
+    let zero = R::splat(0.0);
+    xs.into_iter()
+        .fold(zero, |probe, x| x.mul_add(zero, probe))
+        .eq(zero)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -495,5 +508,47 @@ mod tests {
                 c[l]
             }
         });
+    }
+
+    #[test]
+    fn all_finite_is_every_is_finite() {
+        let specials = [
+            0.0,
+            -0.0,
+            1.0,
+            -2.5,
+            5e-324,
+            -5e-324,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        // Every pair and triple of them, at width 1 and in lanes.
+        for &a in &specials {
+            for &b in &specials {
+                assert_eq!(
+                    all_finite([a, b]),
+                    a.is_finite() && b.is_finite(),
+                    "{a} {b}"
+                );
+                for &c in &specials {
+                    let want = a.is_finite() && b.is_finite() && c.is_finite();
+                    assert_eq!(all_finite([a, b, c]), want, "{a} {b} {c}");
+                }
+            }
+        }
+        let lane = |k: usize| specials[k % specials.len()];
+        let a = Lanes::<LANES>(std::array::from_fn(lane));
+        let b = Lanes::<LANES>(std::array::from_fn(|l| lane(l * 5 + 3)));
+        let m = all_finite([a, b]);
+        for l in 0..LANES {
+            assert_eq!(
+                Lanes::<LANES>::mask_lane(m, l),
+                a[l].is_finite() && b[l].is_finite()
+            );
+        }
     }
 }
