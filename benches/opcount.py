@@ -10,6 +10,10 @@ the floating-point pipes' work), the vector moves, loads and broadcasts, and
 the scalar rest (loop control, flags, bounds checks, addressing).
 
     python benches/opcount.py --python PY [--python PY2 ...] [--columns ref3|all]
+    python benches/opcount.py --python PY --config examples/paper.toml --chunk I
+
+The second form counts chunk I of a config's run (the chunks `mrsweep run
+-j 2` makes; `paper_chunks.py` lists them) instead of the bench case.
 
 It counts only what runs inside the lane kernel's function (`run_<variant>`,
 with what it calls) and the C reference's `run_block`, so start-up and Python
@@ -50,6 +54,16 @@ cfg, _ = peers.load_bench({steps}, top)
 peers.kernel_runner(cfg, {n})()
 """
 
+CHUNK = r"""
+import sys
+sys.path.insert(0, {benches!r})
+import paper_chunks
+_, runs = paper_chunks.chunk_runs({config!r}, 2)
+name, scenarios, run = runs[{chunk}]
+out = run()
+print("STEPS", name, scenarios, int(out["steps"]))
+"""
+
 VECTOR_ARITHMETIC = re.compile(
     r"^v(add|sub|mul|div|sqrt|fmadd|fmsub|fnmadd|fnmsub|blendv|pblendvb|cmp|and|or|xor|"
     r"pand|por|pxor|pcmp|max|min|round|test)"
@@ -57,7 +71,7 @@ VECTOR_ARITHMETIC = re.compile(
 VECTOR_MOVE = re.compile(r"^v(mov|broadcast|perm|shuf|insert|extract|unpck|gather)")
 
 
-def callgrind(cmd: list[str], collect: str, env: dict[str, str]) -> Path:
+def callgrind(cmd: list[str], collect: str, env: dict[str, str]) -> tuple[Path, str]:
     out = Path(tempfile.mkdtemp()) / "callgrind.out"
     r = subprocess.run(
         [
@@ -75,7 +89,7 @@ def callgrind(cmd: list[str], collect: str, env: dict[str, str]) -> Path:
     )
     if r.returncode != 0:
         raise SystemExit(f"valgrind {' '.join(cmd)}: {r.stderr[-1500:]}")
-    return out
+    return out, r.stdout
 
 
 def counts_by_address(profile: Path, obj: str) -> collections.Counter[int]:
@@ -145,16 +159,30 @@ def mix(counts: collections.Counter[int], names: dict[int, str], lane_steps: int
     return row
 
 
-def kernel_row(python: str, columns: list[str] | None, steps: int, n: int) -> dict[str, float]:
-    code = KERNEL.format(benches=str(HERE), steps=steps, columns=columns, n=n)
-    so = subprocess.run(
+def core_file(python: str) -> str:
+    return subprocess.run(
         [python, "-c", "import mrsweep._core as c; print(c.__file__)"],
         capture_output=True,
         text=True,
         check=True,
     ).stdout.strip()
-    prof = callgrind([python, "-c", code], "*lanes*run_avx2*", {"MRSWEEP_ISA": "avx2"})
+
+
+def kernel_row(python: str, columns: list[str] | None, steps: int, n: int) -> dict[str, float]:
+    code = KERNEL.format(benches=str(HERE), steps=steps, columns=columns, n=n)
+    so = core_file(python)
+    prof, _ = callgrind([python, "-c", code], "*lanes*run_avx2*", {"MRSWEEP_ISA": "avx2"})
     return mix(counts_by_address(prof, so), mnemonics(so), n * steps)
+
+
+def chunk_row(python: str, config: str, chunk: int) -> tuple[str, dict[str, float]]:
+    """Chunk `chunk` of `config`'s run: its name and instructions per lane-step."""
+    code = CHUNK.format(benches=str(HERE), config=config, chunk=chunk)
+    so = core_file(python)
+    prof, out = callgrind([python, "-c", code], "*lanes*run_avx2*", {"MRSWEEP_ISA": "avx2"})
+    name, scenarios, steps = out.split("STEPS", 1)[1].split()
+    label = f"{name}, {scenarios} scenarios"
+    return label, mix(counts_by_address(prof, so), mnemonics(so), int(steps))
 
 
 def c_row(reference: Path, n: int) -> dict[str, float]:
@@ -175,7 +203,7 @@ def c_row(reference: Path, n: int) -> dict[str, float]:
         ],
         check=True,
     )
-    prof = callgrind([str(exe), str(n), "0", "1"], "run_block", {})
+    prof, _ = callgrind([str(exe), str(n), "0", "1"], "run_block", {})
     return mix(counts_by_address(prof, str(exe)), mnemonics(str(exe)), n * C_STEPS)
 
 
@@ -190,19 +218,26 @@ def main() -> int:
     )
     ap.add_argument("--steps", type=int, default=20_000, help="steps per scenario")
     ap.add_argument("--scenarios", type=int, default=16, help="two 8-lane blocks")
+    ap.add_argument("--config", help="count a chunk of this config's run instead")
+    ap.add_argument("--chunk", type=int, default=0, help="with --config: which chunk")
     a = ap.parse_args()
     if shutil.which("valgrind") is None:
         print("valgrind is not installed (apt install valgrind)", file=sys.stderr)
         return 2
     columns = REFERENCE_COLUMNS if a.columns == "ref3" else None
     rows = {}
+    what = f"the bench case, columns = {a.columns}"
     for i, py in enumerate(a.python):
-        rows[f"kernel {i + 1} ({py})"] = kernel_row(py, columns, a.steps, a.scenarios)
+        if a.config:
+            what, rows[f"kernel {i + 1} ({py})"] = chunk_row(py, a.config, a.chunk)
+            what = f"{a.config} chunk {a.chunk} ({what})"
+        else:
+            rows[f"kernel {i + 1} ({py})"] = kernel_row(py, columns, a.steps, a.scenarios)
     ref = os.environ.get("MRSWEEP_PERF_REFERENCE")
-    if ref and (Path(ref) / "limit.c").exists():
+    if not a.config and ref and (Path(ref) / "limit.c").exists():
         rows["C reference (limit.c)"] = c_row(Path(ref), a.scenarios)
     kinds = ["all", "vector arithmetic", "vector moves", "scalar and control"]
-    print(f"instructions per lane-step (x 8 = per 8-lane step); columns = {a.columns}, isa avx2")
+    print(f"instructions per lane-step (x 8 = per 8-lane step); {what}, isa avx2")
     print("| build | " + " | ".join(kinds) + " |")
     print("|---|" + "---|" * len(kinds))
     for name, r in rows.items():
