@@ -822,22 +822,24 @@ pub fn run<
             &EMPTY_TABLE
         }
     };
-    // The shared table's samples this block reads, from one_at (set at
-    // each block's refill; here for a run with no step to refill at).
-    let (mut one_at, mut one_len) = (0usize, 0usize);
+    // The shared table's samples this block reads start at one_at (set at
+    // each block's refill, which asserts the block's m samples from there
+    // are in both columns; here for a run with no step to refill at).
+    let mut one_at = 0usize;
     if ONE_TABLE {
-        one_len = per_step * BLOCK.min(n) + 1;
-        assert!(one_len <= one.z.len() && one_len <= one.v.len());
+        let m = per_step * BLOCK.min(n) + 1;
+        assert!(m <= one.z.len() && m <= one.v.len());
     }
     // (z0, ż0) at half-step sample j of the current block.
     macro_rules! base_at {
         ($j:expr) => {
             if ONE_TABLE {
                 let i = one_at + $j;
-                debug_assert!($j < one_len);
-                // SAFETY: i < one_at + one_len, which the block's refill
-                // asserted is within both of the table's columns (the reads
-                // were two bounds checks each, four reads a step).
+                debug_assert!(i < one.z.len() && i < one.v.len());
+                // SAFETY: j < m, the block's sample count, and the block's
+                // refill asserted one_at + m is within both of the table's
+                // columns (the reads were two bounds checks each, four reads
+                // a step).
                 unsafe {
                     (
                         R::splat(*one.z.get_unchecked(i)),
@@ -887,7 +889,6 @@ pub fn run<
             if ONE_TABLE {
                 one_at = (k / BLOCK) * one.stride;
                 // Every sample this block reads (j < m), in bounds.
-                one_len = m;
                 assert!(one_at + m <= one.z.len() && one_at + m <= one.v.len());
             } else {
                 base.refill(k, k as f64 * dt, 0.5 * h, m);
@@ -903,13 +904,8 @@ pub fn run<
             // (`lean` is a constant, so a lean loop has no run-time test of
             // `forces` at its stages; LLVM did not fold `forces`, always
             // None there, by itself: a test and branch at every stage.)
-            let force_at = |i: usize| {
-                if lean {
-                    None
-                } else {
-                    forces.as_ref().map(|fs| fs.f[i])
-                }
-            };
+            let forces_now = if lean { None } else { forces.as_ref() };
+            let force_at = |i: usize| forces_now.map(|fs| fs.f[i]);
             // What the sensors see: the state, and m2's acceleration under the
             // command still held when the law reads it.
             // (Only when the law or the delay line will read it: without a
@@ -1059,11 +1055,7 @@ pub fn run<
                 cmd,
                 lifted: out.lifted,
                 f1: out.f1,
-                force: if lean {
-                    None
-                } else {
-                    forces.as_ref().map(|fs| (fs.f[j], fs.q[j]))
-                },
+                force: forces_now.map(|fs| (fs.f[j], fs.q[j])),
             });
             // Full exactly at a run's last step (k0 and BLOCK are multiples of DEFER).
             debug_assert_eq!(full, k + 1 == k0 + DEFER);
@@ -1101,11 +1093,7 @@ pub fn run<
                     mount: &mount,
                     mid: (zm, vm),
                     end: (ze, ve),
-                    force: if lean {
-                        None
-                    } else {
-                        forces.as_ref().map(|fs| (fs.f[jj + 1], fs.f[jj + 2]))
-                    },
+                    force: forces_now.map(|fs| (fs.f[jj + 1], fs.f[jj + 2])),
                     cmd,
                     kcmd,
                 };
