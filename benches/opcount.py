@@ -37,11 +37,10 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
+sys.path.insert(0, str(HERE))
 
-#: The C reference's metrics, and its steps per scenario (limit.c).
-REFERENCE_COLUMNS = ["z2_peak", "z2_rms", "z2_abs_integral"]
-C_STEPS = 50_000
+from ab import C_REF_STEPS, REFERENCE_COLUMNS  # noqa: E402  (the C reference's work)
+from peers import build_c_reference  # noqa: E402
 
 KERNEL = r"""
 import sys
@@ -185,26 +184,14 @@ def chunk_row(python: str, config: str, chunk: int) -> tuple[str, dict[str, floa
     return label, mix(counts_by_address(prof, so), mnemonics(so), int(steps))
 
 
-def c_row(reference: Path, n: int) -> dict[str, float]:
-    tmp = Path(tempfile.mkdtemp())
-    exe = tmp / "limit"
-    subprocess.run(
-        [
-            "gcc",
-            "-O3",
-            "-march=native",
-            "-mprefer-vector-width=256",
-            "-fopenmp",
-            "-DL=8",
-            str(reference / "limit.c"),
-            "-o",
-            str(exe),
-            "-lm",
-        ],
-        check=True,
-    )
+def c_row(n: int) -> dict[str, float] | None:
+    """The C reference built as its `run` script builds it (None: not found)."""
+    exe, msg = build_c_reference(Path(tempfile.mkdtemp()))
+    if exe is None:
+        print(msg, file=sys.stderr)
+        return None
     prof, _ = callgrind([str(exe), str(n), "0", "1"], "run_block", {})
-    return mix(counts_by_address(prof, str(exe)), mnemonics(str(exe)), n * C_STEPS)
+    return mix(counts_by_address(prof, str(exe)), mnemonics(str(exe)), n * C_REF_STEPS)
 
 
 def main() -> int:
@@ -233,9 +220,8 @@ def main() -> int:
             what = f"{a.config} chunk {a.chunk} ({what})"
         else:
             rows[f"kernel {i + 1} ({py})"] = kernel_row(py, columns, a.steps, a.scenarios)
-    ref = os.environ.get("MRSWEEP_PERF_REFERENCE")
-    if not a.config and ref and (Path(ref) / "limit.c").exists():
-        rows["C reference (limit.c)"] = c_row(Path(ref), a.scenarios)
+    if not a.config and (c := c_row(a.scenarios)) is not None:
+        rows["C reference (limit.c)"] = c
     kinds = ["all", "vector arithmetic", "vector moves", "scalar and control"]
     print(f"instructions per lane-step (x 8 = per 8-lane step); {what}, isa avx2")
     print("| build | " + " | ".join(kinds) + " |")
