@@ -70,28 +70,30 @@ VECTOR_ARITHMETIC = re.compile(
 VECTOR_MOVE = re.compile(r"^v(mov|broadcast|perm|shuf|insert|extract|unpck|gather)")
 
 
-def callgrind(cmd: list[str], collect: str, env: dict[str, str]) -> tuple[Path, str]:
-    out = Path(tempfile.mkdtemp()) / "callgrind.out"
-    r = subprocess.run(
-        [
-            "valgrind",
-            "--tool=callgrind",
-            "--dump-instr=yes",
-            f"--toggle-collect={collect}",
-            f"--callgrind-out-file={out}",
-            *cmd,
-        ],
-        capture_output=True,
-        text=True,
-        env={**os.environ, **env},
-        check=False,
-    )
-    if r.returncode != 0:
-        raise SystemExit(f"valgrind {' '.join(cmd)}: {r.stderr[-1500:]}")
-    return out, r.stdout
+def callgrind(cmd: list[str], collect: str, env: dict[str, str]) -> tuple[str, str]:
+    """(callgrind's profile of `cmd`, counting inside `collect` only; its stdout)."""
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "callgrind.out"
+        r = subprocess.run(
+            [
+                "valgrind",
+                "--tool=callgrind",
+                "--dump-instr=yes",
+                f"--toggle-collect={collect}",
+                f"--callgrind-out-file={out}",
+                *cmd,
+            ],
+            capture_output=True,
+            text=True,
+            env={**os.environ, **env},
+            check=False,
+        )
+        if r.returncode != 0:
+            raise SystemExit(f"valgrind {' '.join(cmd)}: {r.stderr[-1500:]}")
+        return out.read_text(), r.stdout
 
 
-def counts_by_address(profile: Path, obj: str) -> collections.Counter[int]:
+def counts_by_address(profile: str, obj: str) -> collections.Counter[int]:
     """Instructions executed at each address of the object `obj` (callgrind's
     per-instruction lines, their call lines' inclusive costs left out)."""
     counts: collections.Counter[int] = collections.Counter()
@@ -99,7 +101,7 @@ def counts_by_address(profile: Path, obj: str) -> collections.Counter[int]:
     ob = ""
     addr = 0
     after_call = False
-    for line in profile.read_text().splitlines():
+    for line in profile.splitlines():
         if line.startswith(("ob=", "cob=")):
             # (An object's name is given once, at its first mention, in
             # either kind of line; later mentions give its number alone.)
@@ -186,12 +188,13 @@ def chunk_row(python: str, config: str, chunk: int) -> tuple[str, dict[str, floa
 
 def c_row(n: int) -> dict[str, float] | None:
     """The C reference built as its `run` script builds it (None: not found)."""
-    exe, msg = build_c_reference(Path(tempfile.mkdtemp()))
-    if exe is None:
-        print(msg, file=sys.stderr)
-        return None
-    prof, _ = callgrind([str(exe), str(n), "0", "1"], "run_block", {})
-    return mix(counts_by_address(prof, str(exe)), mnemonics(str(exe)), n * C_REF_STEPS)
+    with tempfile.TemporaryDirectory() as d:
+        exe, msg = build_c_reference(Path(d))
+        if exe is None:
+            print(msg, file=sys.stderr)
+            return None
+        prof, _ = callgrind([str(exe), str(n), "0", "1"], "run_block", {})
+        return mix(counts_by_address(prof, str(exe)), mnemonics(str(exe)), n * C_REF_STEPS)
 
 
 def main() -> int:
