@@ -160,30 +160,31 @@ def mix(counts: collections.Counter[int], names: dict[int, str], lane_steps: int
     return row
 
 
-def core_file(python: str) -> str:
-    return subprocess.run(
+def kernel_counts(python: str, code: str) -> tuple[collections.Counter[int], dict[int, str], str]:
+    """`code` run by `python` under callgrind, the avx2 lane kernel counted:
+    (instructions per address of mrsweep._core, their mnemonics, stdout)."""
+    so = subprocess.run(
         [python, "-c", "import mrsweep._core as c; print(c.__file__)"],
         capture_output=True,
         text=True,
         check=True,
     ).stdout.strip()
+    prof, out = callgrind([python, "-c", code], "*lanes*run_avx2*", {"MRSWEEP_ISA": "avx2"})
+    return counts_by_address(prof, so), mnemonics(so), out
 
 
 def kernel_row(python: str, columns: list[str] | None, steps: int, n: int) -> dict[str, float]:
     code = KERNEL.format(benches=str(HERE), steps=steps, columns=columns, n=n)
-    so = core_file(python)
-    prof, _ = callgrind([python, "-c", code], "*lanes*run_avx2*", {"MRSWEEP_ISA": "avx2"})
-    return mix(counts_by_address(prof, so), mnemonics(so), n * steps)
+    counts, names, _ = kernel_counts(python, code)
+    return mix(counts, names, n * steps)
 
 
 def chunk_row(python: str, config: str, chunk: int) -> tuple[str, dict[str, float]]:
     """Chunk `chunk` of `config`'s run: its name and instructions per lane-step."""
     code = CHUNK.format(benches=str(HERE), config=config, chunk=chunk)
-    so = core_file(python)
-    prof, out = callgrind([python, "-c", code], "*lanes*run_avx2*", {"MRSWEEP_ISA": "avx2"})
+    counts, names, out = kernel_counts(python, code)
     name, scenarios, steps = out.split("STEPS", 1)[1].split()
-    label = f"{name}, {scenarios} scenarios"
-    return label, mix(counts_by_address(prof, so), mnemonics(so), int(steps))
+    return f"{name}, {scenarios} scenarios", mix(counts, names, int(steps))
 
 
 def c_row(n: int) -> dict[str, float] | None:
@@ -219,10 +220,11 @@ def main() -> int:
     what = f"the bench case, columns = {a.columns}"
     for i, py in enumerate(a.python):
         if a.config:
-            what, rows[f"kernel {i + 1} ({py})"] = chunk_row(py, a.config, a.chunk)
-            what = f"{a.config} chunk {a.chunk} ({what})"
+            label, row = chunk_row(py, a.config, a.chunk)
+            what = f"{a.config} chunk {a.chunk} ({label})"
         else:
-            rows[f"kernel {i + 1} ({py})"] = kernel_row(py, columns, a.steps, a.scenarios)
+            row = kernel_row(py, columns, a.steps, a.scenarios)
+        rows[f"kernel {i + 1} ({py})"] = row
     if not a.config and (c := c_row(a.scenarios)) is not None:
         rows["C reference (limit.c)"] = c
     kinds = ["all", "vector arithmetic", "vector moves", "scalar and control"]
