@@ -822,13 +822,14 @@ pub fn run<
             &EMPTY_TABLE
         }
     };
-    // The shared table's samples this block reads start at one_at (set at
-    // each block's refill, which asserts the block's m samples from there
-    // are in both columns; here for a run with no step to refill at).
+    // The shared table's samples a block reads start at one_at: the m of
+    // them from there must be in both columns (base_at! reads unchecked).
+    // Checked at each block's refill, and here for a run of no steps, which
+    // has none.
+    let in_table = |at: usize, m: usize| assert!(at + m <= one.z.len() && at + m <= one.v.len());
     let mut one_at = 0usize;
     if ONE_TABLE {
-        let m = per_step * BLOCK.min(n) + 1;
-        assert!(m <= one.z.len() && m <= one.v.len());
+        in_table(0, per_step * BLOCK.min(n) + 1);
     }
     // (z0, ż0) at half-step sample j of the current block.
     macro_rules! base_at {
@@ -888,8 +889,7 @@ pub fn run<
             let m = per_step * BLOCK.min(n - k) + 1;
             if ONE_TABLE {
                 one_at = (k / BLOCK) * one.stride;
-                // Every sample this block reads (j < m), in bounds.
-                assert!(one_at + m <= one.z.len() && one_at + m <= one.v.len());
+                in_table(one_at, m);
             } else {
                 base.refill(k, k as f64 * dt, 0.5 * h, m);
             }
