@@ -326,6 +326,15 @@ impl<'a, R: Real> Base<'a, R> {
         }
     }
 
+    /// The per-lane tables' rows of the current block (z, ż: a row of
+    /// `R::WIDTH` values per sample), for a lean loop's direct reads.
+    fn rows(&self) -> (&[f64], &[f64]) {
+        match self {
+            Base::Gathered { z, v, .. } => (z, v),
+            _ => panic!("a lean loop without one table needs one table per lane"),
+        }
+    }
+
     /// (z0, ż0) of every lane at half-step sample j of the current block.
     #[inline(always)]
     fn at(&self, j: usize) -> (R, R) {
@@ -649,6 +658,8 @@ pub fn metric_settings(s: &Scenario, first: usize) -> MetricSettings {
 
 #[cfg(test)]
 thread_local! {
+    /// Tests: the (`LEAN`, `ONE_TABLE`) of this thread's last [`run`].
+    pub(crate) static LAST_LOOP: std::cell::Cell<(u8, bool)> = const { std::cell::Cell::new((0, false)) };
     static MEASURE_ALWAYS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
@@ -721,6 +732,32 @@ pub fn lean_kind(block: &[&Scenario]) -> u8 {
     kind | if pid { LEAN_PID } else { 0 } | if sensed { LEAN_SENSED } else { 0 }
 }
 
+/// Whether a block of lean kind `block` ([`lean_kind`]) may run in the
+/// `LEAN` = `looped` instance of [`run`]: the same damper model, the loop's
+/// PID fold only for a block whose every law is a PID, and the loop's
+/// measurement machinery ([`LEAN_SENSED`]) wherever the block needs it. (A
+/// loop with more run-time checks than a block needs gives its bits: the
+/// checks find nothing to do, and the operations done are the same.)
+pub fn lean_covers(looped: u8, block: u8) -> bool {
+    let model = LEAN_VISCOUS | LEAN_BINGHAM;
+    block != FULL
+        && looped & model == block & model
+        && (looped & LEAN_PID == 0 || block & LEAN_PID != 0)
+        && (looped & LEAN_SENSED != 0 || block & LEAN_SENSED == 0)
+}
+
+/// The one lean instance per damper model that runs the lean blocks of a
+/// table per lane (`ONE_TABLE` = false; their single-point studies are rarer
+/// than the shared table's grids, so one instance covers them all, see
+/// [`lean_covers`]): `kind`'s damper model with [`LEAN_SENSED`], or
+/// [`FULL`].
+pub fn lean_rows_kind(kind: u8) -> u8 {
+    match kind {
+        FULL => FULL,
+        k => k & (LEAN_VISCOUS | LEAN_BINGHAM) | LEAN_SENSED,
+    }
+}
+
 /// Runs `block` (1..=R::WIDTH scenarios of one schedule, damper model and
 /// delay, `N` live state components; missing lanes repeat the last
 /// scenario, their results dropped); `tables`: whole-run base-motion
@@ -756,9 +793,16 @@ pub fn run<
     let used = block.len();
     assert!(used >= 1 && used <= R::WIDTH);
     assert!(
-        LEAN == FULL || (trace.is_none() && lean_kind(block) == LEAN),
+        LEAN == FULL || (trace.is_none() && lean_covers(LEAN, lean_kind(block))),
         "LEAN with a block that is not lean"
     );
+    // A lean loop reads one table, or one per lane as rows.
+    assert!(
+        LEAN == FULL || ONE_TABLE || tables.is_some_and(|t| t.len() > 1),
+        "a lean loop without one table needs one table per lane"
+    );
+    #[cfg(test)]
+    LAST_LOOP.with(|c| c.set((LEAN, ONE_TABLE)));
     let lane = |l: usize| block[l.min(used - 1)];
     let s0 = block[0];
     let dt = s0.dt;
@@ -831,6 +875,18 @@ pub fn run<
     if ONE_TABLE {
         in_table(0, per_step * BLOCK.min(n) + 1);
     }
+    // A lean loop's per-lane tables, as rows (`Base::Gathered`): the m rows
+    // of the block's samples must be there (base_at! reads unchecked).
+    let rows_lean = lean && !ONE_TABLE;
+    let in_rows = |base: &Base<R>, m: usize| {
+        let (z, v) = base.rows();
+        assert!(m * R::WIDTH <= z.len() && m * R::WIDTH <= v.len());
+    };
+    if rows_lean {
+        in_rows(&base, per_step * BLOCK.min(n) + 1);
+    }
+    // (Set for each run of steps, after the block's refill.)
+    let mut rows: (&[f64], &[f64]);
     // (z0, ż0) at half-step sample j of the current block.
     macro_rules! base_at {
         ($j:expr) => {
@@ -845,6 +901,19 @@ pub fn run<
                     (
                         R::splat(*one.z.get_unchecked(i)),
                         R::splat(*one.v.get_unchecked(i)),
+                    )
+                }
+            } else if rows_lean {
+                let (rz, rv) = rows;
+                let i = $j * R::WIDTH;
+                debug_assert!(i + R::WIDTH <= rz.len() && i + R::WIDTH <= rv.len());
+                // SAFETY: j < m, and the block's refill asserted m rows of
+                // R::WIDTH are within both (read without the full loop's
+                // dispatch over where the base motion comes from).
+                unsafe {
+                    (
+                        R::from_fn(|l| *rz.get_unchecked(i + l)),
+                        R::from_fn(|l| *rv.get_unchecked(i + l)),
                     )
                 }
             } else {
@@ -892,12 +961,16 @@ pub fn run<
                 in_table(one_at, m);
             } else {
                 base.refill(k, k as f64 * dt, 0.5 * h, m);
+                if rows_lean {
+                    in_rows(&base, m);
+                }
             }
             if let Some(fs) = forces.as_mut() {
                 fs.refill(lane, k as f64 * dt, 0.5 * h, m);
             }
         }
         let k_end = (k0 + DEFER).min(n + 1);
+        rows = if rows_lean { base.rows() } else { (&[], &[]) };
         for k in k0..k_end {
             let j = per_step * (k - block_start);
             let (z0, v0) = base_at!(j);
@@ -1449,6 +1522,139 @@ mod lean_tests {
             [BPS, BPS, BS, BS, B, BS, BS, BS, B, BS, VPS, VPS, VPS, VS, V, VS, VS, VS],
             "the blocks' lean kinds"
         );
+    }
+
+    /// Blocks of a table per lane (a single-point case's replicates: each
+    /// lane its own realisation) run in their damper model's lean loop
+    /// (`lean_rows_kind`), which reads the rows directly, and give the
+    /// width-1 bits in every ISA variant, as do that loop and the full loop
+    /// called directly. Every law, measurement and damper of the lean
+    /// matrices, a lane that diverges, and both random disturbance kinds.
+    #[test]
+    fn per_lane_table_blocks_run_lean_with_the_width_1_bits() {
+        use crate::lanes::{chosen_isa, run_block, set_isa_cap, ISA_PORTABLE};
+        use crate::real::Lanes;
+        const RV: u8 = LEAN_VISCOUS | LEAN_SENSED;
+        const RB: u8 = LEAN_BINGHAM | LEAN_SENSED;
+        let gains = [0.0, 2e5, 5e5, 9e5];
+        let mut passive: Vec<Params> = gains.iter().map(|&kp| pid(kp)).collect();
+        // A passive lane with negative damping: it diverges part-way.
+        passive.push(
+            pid(0.0)
+                .with_opt("controller.law", "passive")
+                .with("damper.beta_min", f64::NEG_INFINITY)
+                .with("controller.command", -1e6),
+        );
+        let mut blocks: Vec<(&str, Vec<Params>)> = vec![
+            ("viscous pid", gains.iter().map(|&kp| pid(kp)).collect()),
+            (
+                "bingham pid",
+                gains.iter().map(|&kp| bingham(pid(kp))).collect(),
+            ),
+            ("pid lanes and a diverging passive lane", passive),
+        ];
+        blocks.extend(sensed_blocks());
+        blocks.extend(viscous_sensed_blocks());
+        let mut ran_lean = 0;
+        for (b, (name, ps)) in blocks.into_iter().enumerate() {
+            let ps: Vec<Params> = ps
+                .into_iter()
+                .map(|p| {
+                    if b % 2 == 0 {
+                        p.with_opt("disturbance.kind", "band-limited-noise")
+                            .with("disturbance.rms", 3e-4)
+                            .with("disturbance.f_lo", 0.5)
+                            .with("disturbance.f_hi", 40.0)
+                    } else {
+                        p.with_opt("disturbance.kind", "uniform-random")
+                            .with("disturbance.sample_hz", 10.0)
+                    }
+                })
+                .collect();
+            let seeds: Vec<u64> = (0..ps.len() as u64).map(|i| 7 + i).collect();
+            let scen: Vec<Scenario> = ps
+                .iter()
+                .zip(&seeds)
+                .map(|(p, &seed)| Scenario::from_params(p, seed).unwrap())
+                .collect();
+            let block: Vec<&Scenario> = scen.iter().collect();
+            let want: Vec<Vec<u64>> = ps
+                .iter()
+                .zip(&seeds)
+                .map(|(p, &seed)| result_bits(&simulate(p, seed, 0).unwrap()))
+                .collect();
+            let got_bits =
+                |got: Vec<SimResult>| -> Vec<Vec<u64>> { got.iter().map(result_bits).collect() };
+            let owned: Vec<BaseTable> = block.iter().map(|s| BaseTable::new(s).unwrap()).collect();
+            let tables: Vec<&BaseTable> = owned.iter().collect();
+            assert!(
+                tables[0].z != tables[1].z,
+                "{name}: each lane its own realisation"
+            );
+            let kind = lean_kind(&block);
+            assert_ne!(kind, FULL, "{name}");
+            let rows = lean_rows_kind(kind);
+            assert!(lean_covers(rows, kind), "{name}");
+            for isa in [0, 1, 2] {
+                set_isa_cap(isa);
+                let got = run_block(&block, Some(&tables));
+                assert_eq!(got_bits(got), want, "{name}: run_block, isa {isa}");
+                // The per-lane-table lean loop in the AVX variants (the
+                // portable one on x86-64 runs the full loop only).
+                let expect = if cfg!(target_arch = "x86_64") && chosen_isa() == ISA_PORTABLE {
+                    FULL
+                } else {
+                    ran_lean += 1;
+                    rows
+                };
+                assert_eq!(
+                    LAST_LOOP.with(|c| c.get()),
+                    (expect, false),
+                    "{name}: isa {isa}"
+                );
+            }
+            set_isa_cap(u8::MAX);
+            if block.iter().any(|s| live_states(s) != 4) {
+                continue; // (run_block's width-5 instances: checked above)
+            }
+            let t = Some(&tables[..]);
+            let full = run::<Lanes<8>, 4, false, false, true, { FULL }>(&block, t, None);
+            assert_eq!(got_bits(full), want, "{name}: full");
+            let lean = match rows {
+                RV => run::<Lanes<8>, 4, false, false, true, RV>(&block, t, None),
+                RB => run::<Lanes<8>, 4, false, false, true, RB>(&block, t, None),
+                _ => unreachable!("{name}: lean kind {rows}"),
+            };
+            assert_eq!(got_bits(lean), want, "{name}: lean kind {rows}");
+        }
+        assert!(ran_lean > 0, "no variant ran the per-lane-table lean loop");
+    }
+
+    /// A lean loop covers the blocks whose machinery it has: its damper
+    /// model, PID fold only for PID-only blocks, sensed machinery wherever
+    /// needed.
+    #[test]
+    fn lean_covers_what_its_loop_has() {
+        const V: u8 = LEAN_VISCOUS;
+        const VP: u8 = LEAN_VISCOUS | LEAN_PID;
+        const VS: u8 = LEAN_VISCOUS | LEAN_SENSED;
+        const VPS: u8 = LEAN_VISCOUS | LEAN_PID | LEAN_SENSED;
+        const BS: u8 = LEAN_BINGHAM | LEAN_SENSED;
+        for k in [V, VP, VS, VPS] {
+            assert!(lean_covers(VS, k), "{k}");
+            assert!(lean_covers(k, k), "{k}");
+            assert!(!lean_covers(BS, k), "{k}");
+            assert_eq!(lean_rows_kind(k), VS);
+            assert_eq!(lean_rows_kind((k & !LEAN_VISCOUS) | LEAN_BINGHAM), BS);
+        }
+        assert!(
+            !lean_covers(VP, V),
+            "a PID fold for a block with another law"
+        );
+        assert!(!lean_covers(V, VS), "no delay line for a delayed block");
+        assert!(!lean_covers(VPS, VS));
+        assert!(!lean_covers(VS, FULL));
+        assert_eq!(lean_rows_kind(FULL), FULL);
     }
 
     /// The loop evaluates the measurement only where it is read (at sample

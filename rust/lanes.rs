@@ -146,13 +146,22 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     // loop of its own (see kernel::run).
     let one = matches!(tables, Some([_]));
     let spring = scenarios.iter().any(|s| s.mount.spring.is_some());
-    // Of the one-table blocks without an MR spring, those that need none of
-    // the step's optional machinery (kernel::lean_kind): a loop without
-    // those checks, per damper model and for PID-only blocks.
-    let lean = if one && !spring && width < crate::model::STATE_LEN {
-        kernel::lean_kind(scenarios)
-    } else {
-        kernel::FULL
+    // Of the blocks with tables (one, or one per lane) and without an MR
+    // spring, those that need none of the step's optional machinery
+    // (kernel::lean_kind): a loop without those checks, per damper model
+    // and for PID-only blocks with one table; with a table per lane (the
+    // replicates of a single-point case), one loop per damper model
+    // (kernel::lean_rows_kind).
+    let lean = match tables {
+        Some(t) if !spring && width < crate::model::STATE_LEN => {
+            let kind = kernel::lean_kind(scenarios);
+            if t.len() == 1 {
+                kind
+            } else {
+                kernel::lean_rows_kind(kind)
+            }
+        }
+        _ => kernel::FULL,
     };
     const V: u8 = kernel::LEAN_VISCOUS;
     const B: u8 = kernel::LEAN_BINGHAM;
@@ -166,18 +175,24 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     const BS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_SENSED;
     const BPS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID | kernel::LEAN_SENSED;
     const FULL: u8 = kernel::FULL;
+    // A table per lane: one lean loop per damper model.
+    const RV: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_SENSED;
+    const RB: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_SENSED;
     // `$f`'s instances: per live width, the one-table lean kinds listed,
-    // the full loop for every other one-table block, per-lane tables, and
-    // the MR spring.
+    // the full loop for every other one-table block, the per-lane-table
+    // lean kinds listed, the full loop for other blocks without a spring,
+    // and the MR spring.
     macro_rules! widths {
-        ($f:ident, [$($k:ident),*]) => {
+        ($f:ident, [$($k:ident),*], [$($r:ident),*]) => {
             match (width, one, spring, lean) {
                 $((4, true, false, $k) => $f::<4, true, false, $k>(scenarios, tables),)*
                 (4, true, false, _) => $f::<4, true, false, FULL>(scenarios, tables),
+                $((4, false, false, $r) => $f::<4, false, false, $r>(scenarios, tables),)*
                 (4, false, false, _) => $f::<4, false, false, FULL>(scenarios, tables),
                 (4, _, true, _) => $f::<4, false, true, FULL>(scenarios, tables),
                 $((5, true, false, $k) => $f::<5, true, false, $k>(scenarios, tables),)*
                 (5, true, false, _) => $f::<5, true, false, FULL>(scenarios, tables),
+                $((5, false, false, $r) => $f::<5, false, false, $r>(scenarios, tables),)*
                 (5, false, false, _) => $f::<5, false, false, FULL>(scenarios, tables),
                 (5, _, true, _) => $f::<5, false, true, FULL>(scenarios, tables),
                 (_, true, false, _) => {
@@ -195,19 +210,19 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     match chosen_isa() {
         // SAFETY: chosen_isa checked the CPU supports AVX-512F and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX512 => unsafe { widths!(run_avx512, [V, B, VP, BP, VS, VPS, BS, BPS]) },
+        ISA_AVX512 => unsafe { widths!(run_avx512, [V, B, VP, BP, VS, VPS, BS, BPS], [RV, RB]) },
         // SAFETY: chosen_isa checked the CPU supports AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX2 => unsafe { widths!(run_avx2, [V, B, VP, BP, VS, VPS, BS, BPS]) },
+        ISA_AVX2 => unsafe { widths!(run_avx2, [V, B, VP, BP, VS, VPS, BS, BPS], [RV, RB]) },
         // On x86_64 the portable variant is the fallback of a CPU without
         // AVX2 and FMA (and the tests' third variant): its blocks run in the
         // full loop, whose bits are the lean loops' (kernel::lean_tests),
         // so the release build compiles 9 of its instances, not 25.
         // Elsewhere it is the lane kernel, with every lean instance.
         #[cfg(target_arch = "x86_64")]
-        _ => widths!(run_portable, []),
+        _ => widths!(run_portable, [], []),
         #[cfg(not(target_arch = "x86_64"))]
-        _ => widths!(run_portable, [V, B, VP, BP, VS, VPS, BS, BPS]),
+        _ => widths!(run_portable, [V, B, VP, BP, VS, VPS, BS, BPS], [RV, RB]),
     }
 }
 
