@@ -1537,7 +1537,8 @@ mod lean_tests {
         const RV: u8 = LEAN_VISCOUS | LEAN_SENSED;
         const RB: u8 = LEAN_BINGHAM | LEAN_SENSED;
         let gains = [0.0, 2e5, 5e5, 9e5];
-        let mut passive: Vec<Params> = gains.iter().map(|&kp| pid(kp)).collect();
+        // (Blocks of at most 4 scenarios: one lane block in every variant.)
+        let mut passive: Vec<Params> = gains[..3].iter().map(|&kp| pid(kp)).collect();
         // A passive lane with negative damping: it diverges part-way.
         passive.push(
             pid(0.0)
