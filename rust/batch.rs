@@ -63,8 +63,16 @@ pub fn lane_order(scenarios: &[Scenario], seeds: &[u64]) -> Vec<usize> {
     ids
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Tests: the first scenario of each lane block this thread ran, in order.
+    static RUN_ORDER: std::cell::RefCell<Vec<usize>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Runs the lane block of `scenarios[ids]`, storing its results.
 fn run_listed(scenarios: &[Scenario], ids: &[usize], results: &mut [Option<SimResult>]) {
+    #[cfg(test)]
+    RUN_ORDER.with(|o| o.borrow_mut().push(ids[0]));
     let block: Vec<&Scenario> = ids.iter().map(|&i| &scenarios[i]).collect();
     let first = block[0];
     // Whole-run tables from the process-wide cache: one when the block
@@ -122,20 +130,22 @@ pub fn run_batch_with(
         blocks.push((start, end));
         start = end;
     }
-    // Blocks whose shared table another worker is building run after the
-    // rest (by then it is built), so two workers on one replicate do not
-    // queue behind one table; the order changes no result.
+    // Blocks with a table another worker is building run after the rest
+    // (by then it is built), so two workers on one replicate set — two cases
+    // of a study, or two chunks of one, side by side — build different
+    // tables instead of one waiting for the other's: a shared table, or any
+    // lane's of a block of a table per lane (which two workers on
+    // single-point cases would otherwise reach in the same order, so one
+    // built the run's tables while the other waited). The order changes no
+    // result.
     let mut later = Vec::new();
     for &(start, end) in &blocks {
-        let first = &scenarios[lane_ids[start]];
-        let shared = lane_ids[start..end]
-            .iter()
-            .all(|&i| scenarios[i].disturbance == first.disturbance);
-        if shared && !table_ready(first) {
+        let ids = &lane_ids[start..end];
+        if !ids.iter().all(|&i| table_ready(&scenarios[i])) {
             later.push((start, end));
             continue;
         }
-        run_listed(&scenarios, &lane_ids[start..end], &mut results);
+        run_listed(&scenarios, ids, &mut results);
     }
     for &(start, end) in &later {
         run_listed(&scenarios, &lane_ids[start..end], &mut results);
@@ -322,6 +332,47 @@ mod tests {
             // The replicates really differ.
             assert_ne!(slow.metrics[1][0], slow.metrics[1][1]);
         }
+    }
+
+    /// A block of a table per lane one of whose tables another worker is
+    /// building runs after the blocks whose tables are free, as a block of
+    /// a shared table does; both orders give the same bits.
+    #[test]
+    fn blocks_waiting_for_a_lanes_table_run_last() {
+        // (A disturbance no other test uses: the table cache is the process's.)
+        let p = reference()
+            .with_opt("disturbance.kind", "band-limited-noise")
+            .with("disturbance.rms", 3.21e-4)
+            .with("disturbance.f_lo", 0.5)
+            .with("disturbance.f_hi", 40.0)
+            .with("run.t_end", 0.05)
+            .with("run.dt", 2e-4);
+        let seeds: Vec<u64> = (0..16).map(|i| 5000 + i).collect();
+        let none: Vec<(&str, &[f64])> = Vec::new();
+        crate::lanes::set_isa_cap(crate::lanes::ISA_AVX2);
+        let lanes = block_lanes();
+        assert_eq!(lanes, 8, "two blocks of 8");
+        let scenarios = build_scenarios(&p, &none, &seeds).unwrap();
+        let order = lane_order(&scenarios, &seeds);
+        let free = run_batch_with(&p, &none, &seeds, true).unwrap();
+        // The same run with one table of the first block claimed by another
+        // worker (a fresh disturbance: its tables are not built yet).
+        let p2 = p.clone().with("disturbance.rms", 3.22e-4);
+        let scenarios2 = build_scenarios(&p2, &none, &seeds).unwrap();
+        let first_block = order[0];
+        crate::kernel::claim_table_for_test(&scenarios2[order[3]]);
+        RUN_ORDER.with(|o| o.borrow_mut().clear());
+        let waited = run_batch_with(&p2, &none, &seeds, true).unwrap();
+        let ran = RUN_ORDER.with(|o| o.borrow().clone());
+        crate::lanes::set_isa_cap(u8::MAX);
+        assert_eq!(
+            ran,
+            [order[lanes], first_block],
+            "the waiting block ran last"
+        );
+        let slow = run_batch_with(&p2, &none, &seeds, false).unwrap();
+        assert_eq!(bits(&waited), bits(&slow));
+        assert_ne!(bits(&waited), bits(&free), "the two disturbances differ");
     }
 
     #[test]

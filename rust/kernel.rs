@@ -129,6 +129,19 @@ fn table_key(s: &Scenario) -> (u64, usize, usize) {
     (s.dt.to_bits(), s.n_steps, s.substeps)
 }
 
+/// Tests: marks `s`'s table as being built by another thread (its slot
+/// claimed, nothing built), as a worker's first `table_for` does.
+#[cfg(test)]
+pub(crate) fn claim_table_for_test(s: &Scenario) {
+    let bytes = 16 * BaseTable::len_for(s).expect("a table");
+    let slot = Arc::new(Slot {
+        table: OnceLock::new(),
+        claimed: AtomicBool::new(true),
+    });
+    let mut cache = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+    cache.push((table_key(s), s.disturbance.clone(), bytes, slot));
+}
+
 /// Whether `s`'s table can be had without waiting: built, or not being
 /// built by another thread (batch.rs runs such blocks first).
 pub fn table_ready(s: &Scenario) -> bool {
