@@ -175,12 +175,10 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     const BS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_SENSED;
     const BPS: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_PID | kernel::LEAN_SENSED;
     const FULL: u8 = kernel::FULL;
-    // A table per lane: one lean loop per damper model.
-    const RV: u8 = kernel::LEAN_VISCOUS | kernel::LEAN_SENSED;
-    const RB: u8 = kernel::LEAN_BINGHAM | kernel::LEAN_SENSED;
     // `$f`'s instances: per live width, the one-table lean kinds listed,
     // the full loop for every other one-table block, the per-lane-table
-    // lean kinds listed, the full loop for other blocks without a spring,
+    // lean kinds listed (kernel::lean_rows_kind: VS and BS, one per damper
+    // model), the full loop for other blocks without a spring,
     // and the MR spring.
     macro_rules! widths {
         ($f:ident, [$($k:ident),*], [$($r:ident),*]) => {
@@ -210,10 +208,10 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
     match chosen_isa() {
         // SAFETY: chosen_isa checked the CPU supports AVX-512F and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX512 => unsafe { widths!(run_avx512, [V, B, VP, BP, VS, VPS, BS, BPS], [RV, RB]) },
+        ISA_AVX512 => unsafe { widths!(run_avx512, [V, B, VP, BP, VS, VPS, BS, BPS], [VS, BS]) },
         // SAFETY: chosen_isa checked the CPU supports AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        ISA_AVX2 => unsafe { widths!(run_avx2, [V, B, VP, BP, VS, VPS, BS, BPS], [RV, RB]) },
+        ISA_AVX2 => unsafe { widths!(run_avx2, [V, B, VP, BP, VS, VPS, BS, BPS], [VS, BS]) },
         // On x86_64 the portable variant is the fallback of a CPU without
         // AVX2 and FMA (and the tests' third variant): its blocks run in the
         // full loop, whose bits are the lean loops' (kernel::lean_tests),
@@ -222,7 +220,7 @@ pub fn run_block(scenarios: &[&Scenario], tables: Option<&[&BaseTable]>) -> Vec<
         #[cfg(target_arch = "x86_64")]
         _ => widths!(run_portable, [], []),
         #[cfg(not(target_arch = "x86_64"))]
-        _ => widths!(run_portable, [V, B, VP, BP, VS, VPS, BS, BPS], [RV, RB]),
+        _ => widths!(run_portable, [V, B, VP, BP, VS, VPS, BS, BPS], [VS, BS]),
     }
 }
 
