@@ -818,27 +818,45 @@ struct BandPack {
 }
 
 /// (z, ż, −z̈) at S consecutive nodes, advancing every phasor by S nodes.
+/// Four lanes of every pack at a time: one half's 3·S sums, its phasor and
+/// factors fit the 16 vector registers of AVX2. (All eight lanes at once,
+/// LLVM kept the 6·S sums on the stack and summed them one double at a
+/// time.) Each component's operations, and each sum's order over the
+/// packs, are the same either way: so are the bits.
 #[inline(always)]
 fn band_nodes<const S: usize>(packs: &mut [BandPack]) -> [[f64; 3]; S] {
+    const HALF: usize = LANES / 2;
     let mut sz = [[0.0; LANES]; S];
     let mut sv = [[0.0; LANES]; S];
     let mut sa = [[0.0; LANES]; S];
-    for p in packs.iter_mut() {
-        let (mut re, mut im) = (p.re, p.im);
-        for s in 0..S {
-            for l in 0..LANES {
-                sz[s][l] += im[l];
-                sv[s][l] = p.w[l].mul_add(re[l], sv[s][l]);
-                sa[s][l] = p.w2[l].mul_add(im[l], sa[s][l]);
-                // × (1 − ε + i·σ), as in `advance`: the modulus stays 1.
-                let dr = p.eps[l].mul_add(re[l], p.sig[l] * im[l]);
-                let di = p.sig[l].mul_add(re[l], -(p.eps[l] * im[l]));
-                re[l] -= dr;
-                im[l] += di;
+    for lo in [0, HALF] {
+        let part = |a: &[f64; LANES]| -> [f64; HALF] { std::array::from_fn(|l| a[lo + l]) };
+        let mut hz = [[0.0; HALF]; S];
+        let mut hv = [[0.0; HALF]; S];
+        let mut ha = [[0.0; HALF]; S];
+        for p in packs.iter_mut() {
+            let (w, w2, eps, sig) = (part(&p.w), part(&p.w2), part(&p.eps), part(&p.sig));
+            let (mut re, mut im) = (part(&p.re), part(&p.im));
+            for s in 0..S {
+                for l in 0..HALF {
+                    hz[s][l] += im[l];
+                    hv[s][l] = w[l].mul_add(re[l], hv[s][l]);
+                    ha[s][l] = w2[l].mul_add(im[l], ha[s][l]);
+                    // × (1 − ε + i·σ), as in `advance`: the modulus stays 1.
+                    let dr = eps[l].mul_add(re[l], sig[l] * im[l]);
+                    let di = sig[l].mul_add(re[l], -(eps[l] * im[l]));
+                    re[l] -= dr;
+                    im[l] += di;
+                }
             }
+            p.re[lo..lo + HALF].copy_from_slice(&re);
+            p.im[lo..lo + HALF].copy_from_slice(&im);
         }
-        p.re = re;
-        p.im = im;
+        for s in 0..S {
+            sz[s][lo..lo + HALF].copy_from_slice(&hz[s]);
+            sv[s][lo..lo + HALF].copy_from_slice(&hv[s]);
+            sa[s][lo..lo + HALF].copy_from_slice(&ha[s]);
+        }
     }
     let mut out = [[0.0; 3]; S];
     for s in 0..S {

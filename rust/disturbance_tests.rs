@@ -1190,3 +1190,69 @@ fn band_noise_fill_is_as_accurate_as_direct_summation() {
         );
     }
 }
+
+/// FNV-1a of the bits of a fill's z and v.
+fn fill_digest(d: &Disturbance, t0: f64, step: f64, n: usize) -> u64 {
+    let mut z = vec![0.0; n];
+    let mut v = vec![0.0; n];
+    d.fill(t0, step, &mut z, &mut v);
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for x in z.iter().chain(v.iter()) {
+        for b in x.to_bits().to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The band-limited-noise fill's bits, pinned: every result under it (and
+/// the golden file's) reads these tables, so a faster fill must give the
+/// same bits. Rows at node spacings D = 16 (the paper's band, three blocks as
+/// the kernel fills them), 4, 2, 1 (37 components: a part pack) and 8; the digests were recorded from the
+/// fill of 6e55d53 (before the node sums ran in half-packs).
+#[test]
+fn band_noise_fill_bits_are_pinned() {
+    let paper = band()
+        .with("disturbance.rms", 3e-4)
+        .with("disturbance.f_lo", 0.5)
+        .with("disturbance.f_hi", 40.0);
+    let rows: [(Params, f64, f64, usize, u64); 7] = [
+        (paper.clone(), 0.0, 1e-4, 2049, 0xe58283ddc8be6980),
+        (paper.clone(), 1024.0 * 2e-4, 1e-4, 2049, 0x7e7e4a25b2998793),
+        (
+            paper.clone(),
+            24.0 * 1024.0 * 2e-4,
+            1e-4,
+            843,
+            0xd016127039b3a1f0,
+        ),
+        (band(), 0.1, 2.5e-4, 2049, 0x6380f584baf1052e),
+        (
+            band().with("disturbance.f_hi", 100.0),
+            0.0,
+            2.5e-4,
+            2049,
+            0x4eed9484fddaf39e,
+        ),
+        (
+            band().with("disturbance.n_components", 37.0),
+            3.0,
+            1e-3,
+            1001,
+            0xa57a24b6efc595cb,
+        ),
+        (
+            band().with("disturbance.f_hi", 20.0),
+            0.0,
+            2.5e-4,
+            2049,
+            0xd7aefe41b8285d52,
+        ),
+    ];
+    let mut got = Vec::new();
+    for (p, t0, step, n, _) in &rows {
+        got.push(fill_digest(&build(p), *t0, *step, *n));
+    }
+    let want: Vec<u64> = rows.iter().map(|r| r.4).collect();
+    assert_eq!(got, want, "digests {got:x?}");
+}
