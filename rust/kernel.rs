@@ -546,10 +546,7 @@ impl<R: Real> Deferred<R> {
     #[inline(always)]
     fn push<const SUMS: bool>(&mut self, p: StepSignals<R>) -> bool {
         let i = self.len;
-        // One bounds check for every buffer (they were checked store by
-        // store, the index reloaded after each), and the flags as a local.
-        assert!(i < DEFER, "the step loop flushes every DEFER steps");
-        let needs = self.needs;
+        let needs = &self.needs;
         if SUMS {
             if needs.z2 || needs.stroke {
                 self.z2[i] = p.z2;
