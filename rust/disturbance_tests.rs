@@ -55,6 +55,15 @@ fn band() -> Params {
         .with("disturbance.f_hi", 50.0)
 }
 
+/// The study's band (examples/paper.toml): 0.5–40 Hz, rms 0.3 mm, 256
+/// components.
+fn study_band() -> Params {
+    band()
+        .with("disturbance.rms", 3e-4)
+        .with("disturbance.f_lo", 0.5)
+        .with("disturbance.f_hi", 40.0)
+}
+
 fn uniform_random() -> Params {
     kind("uniform-random")
         .with("disturbance.amplitude", 1e-3)
@@ -1138,12 +1147,9 @@ fn tones_of(d: &Disturbance) -> Vec<Tone> {
 
 #[test]
 fn band_noise_fill_is_as_accurate_as_direct_summation() {
-    // The study's band (0.5-40 Hz, 256 components) on its grid (half-steps
-    // of dt = 2e-4 s, 2049 samples a block): node spacing D = 16.
-    let p = band()
-        .with("disturbance.rms", 3e-4)
-        .with("disturbance.f_lo", 0.5)
-        .with("disturbance.f_hi", 40.0);
+    // The study's band on its grid (half-steps of dt = 2e-4 s, 2049
+    // samples a block): node spacing D = 16.
+    let p = study_band();
     // (band, t0, step, blocks, D): the study's D = 16 at the start and late
     // in a long run, at the spacing rule's limit (ω_max·H up to 0.45), and
     // D = 8, 4, 2 and 1 (summed at every sample) by the band's top.
@@ -1207,15 +1213,13 @@ fn fill_digest(d: &Disturbance, t0: f64, step: f64, n: usize) -> u64 {
 
 /// The band-limited-noise fill's bits, pinned: every result under it (and
 /// the golden file's) reads these tables, so a faster fill must give the
-/// same bits. Rows at node spacings D = 16 (the paper's band, three blocks as
-/// the kernel fills them), 4, 2, 1 (37 components: a part pack) and 8; the digests were recorded from the
-/// fill of 6e55d53 (before the node sums ran in half-packs).
+/// same bits. Rows at node spacings D = 16 (the paper's band, three blocks
+/// as the kernel fills them), 4, 2, 1 (37 components: a part pack) and 8;
+/// the digests were recorded from the fill of 6e55d53 (before the node sums
+/// ran in half-packs).
 #[test]
 fn band_noise_fill_bits_are_pinned() {
-    let paper = band()
-        .with("disturbance.rms", 3e-4)
-        .with("disturbance.f_lo", 0.5)
-        .with("disturbance.f_hi", 40.0);
+    let paper = study_band();
     let rows: [(Params, f64, f64, usize, u64); 7] = [
         (paper.clone(), 0.0, 1e-4, 2049, 0xe58283ddc8be6980),
         (paper.clone(), 1024.0 * 2e-4, 1e-4, 2049, 0x7e7e4a25b2998793),
