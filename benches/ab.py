@@ -16,6 +16,9 @@ Each round runs, one after the other in fresh processes:
   kernel-new-base14          metrics.columns = the baseline's 14 metrics (04a7ed2's
                              METRIC_NAMES), standards off: the baseline's work
   c-ref-1t                   the C reference, one thread (MRSWEEP_PERF_REFERENCE)
+  c-ref-avx2-1t              the same source built without AVX-512 (-mno-avx512f:
+                             AVX2's 16 ymm registers, as the avx2 variant has;
+                             on an AVX2-only CPU the same code as c-ref-1t)
   sweep-j1                   mrsweep.sweep(bench case, jobs=1) end to end (new only)
   sweep-j1-fixed[-cpu]-ms    its fixed costs alone: sweep minus kernel at 10 steps a
                              scenario (median of 5; wall clock, and CPU time)
@@ -162,13 +165,13 @@ def paper_base14(toml: Path, directory: Path) -> Path:
     return out
 
 
-def c_reference(steps: int) -> tuple[Path | None, str]:
+def c_reference(flags: list[str] | None = None, name: str = "limit") -> tuple[Path | None, str]:
+    """The C reference built as its `run` script does, or with `flags`."""
     sys.path.insert(0, str(HERE))
     import peers
 
     tmp = Path(tempfile.mkdtemp())
-    exe, msg = peers.build_c_reference(tmp)
-    return exe, msg
+    return peers.build_c_reference(tmp, flags, name)
 
 
 def c_sps(exe: Path, n: int, steps: int) -> tuple[float, float]:
@@ -254,9 +257,13 @@ def main() -> int:
 
     k_b14 = KERNEL.format(benches=benches, steps=a.steps, standards="off", columns=peers.METRICS)
     sw = SWEEP.format(benches=benches, steps=a.steps)
-    exe, msg = (None, "") if a.paper_only else c_reference(a.steps)
-    if exe is None and msg:
-        print(msg)
+    exe, msg = (None, "") if a.paper_only else c_reference()
+    exe_avx2, msg_avx2 = (
+        (None, "") if a.paper_only else c_reference(peers.C_AVX2_FLAGS, "limit-avx2")
+    )
+    for m in (msg, msg_avx2):
+        if m:
+            print(m)
     base_paper = (a.baseline_repo or REPO) / "examples" / "paper.toml"
     new_paper14 = paper_base14(base_paper, Path(tempfile.mkdtemp()))
     # (The like-for-like run after the baseline's: new, base, new again.)
@@ -297,6 +304,10 @@ def main() -> int:
             wall, cpu = c_sps(exe, 2000, a.steps)
             add("c-ref-1t", wall)
             add("c-ref-1t-cpu", cpu)
+        if exe_avx2 is not None:
+            wall, cpu = c_sps(exe_avx2, 2000, a.steps)
+            add("c-ref-avx2-1t", wall)
+            add("c-ref-avx2-1t-cpu", cpu)
         if a.columns_only:
             print(
                 f"round {r + 1}: " + ", ".join(f"{n} {v[-1]:.4g}" for n, v in rows.items()),
@@ -369,6 +380,19 @@ def main() -> int:
         print(
             f"| AVX2-forced kernel, columns = the C reference's 3 / C reference 1 thread, {clock} "
             f"| {ratio('kernel-new-avx2-ref3' + sfx, 'c-ref-1t' + sfx)} |"
+        )
+        print(
+            f"| AVX2-forced kernel / C reference built without AVX-512, {clock} "
+            f"| {ratio('kernel-new-avx2' + sfx, 'c-ref-avx2-1t' + sfx)} |"
+        )
+        print(
+            f"| AVX2-forced kernel, columns = the C reference's 3 / C reference built "
+            f"without AVX-512, {clock} "
+            f"| {ratio('kernel-new-avx2-ref3' + sfx, 'c-ref-avx2-1t' + sfx)} |"
+        )
+        print(
+            f"| C reference: -march=native / without AVX-512, {clock} "
+            f"| {ratio('c-ref-1t' + sfx, 'c-ref-avx2-1t' + sfx)} |"
         )
         print(
             f"| kernel, columns = the baseline's 14, standards off / before, {clock} "

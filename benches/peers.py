@@ -535,6 +535,12 @@ def run_scipy(
 # at 256-bit width; STRICT_FLAGS builds the same source under the kernel's
 # constraints (AVX2 only, no FMA contraction), for an informational row.
 C_FLAGS = ["-O3", "-march=native", "-mprefer-vector-width=256", "-fopenmp", "-DL=8"]
+# The `run` script's build without AVX-512 (its VL extension gives ymm16-31):
+# on an AVX-512 machine the C reference as issue 9 describes it ("itself
+# AVX2, 8 lanes"), with AVX2's 16 ymm registers as the kernel's avx2 variant
+# has; the same host tuning and FMA contraction. On an AVX2-only CPU the
+# same code as C_FLAGS.
+C_AVX2_FLAGS = [*C_FLAGS, "-mno-avx512f"]
 STRICT_FLAGS = [
     "-O3",
     "-march=x86-64-v3",

@@ -128,6 +128,43 @@ def test_c_reference_checksum_matches_kernel(tmp_path, amplitude):
     assert abs(mine - c["checksum"]) <= 3e-14 * abs(mine), (mine, c["checksum"])
 
 
+def _predefined(flags: list[str]) -> set[str]:
+    """The macros gcc predefines under `flags` (what the build may use)."""
+    r = subprocess.run(
+        ["gcc", *flags, "-dM", "-E", "-x", "c", "/dev/null"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return set(r.stdout.splitlines())
+
+
+def test_c_reference_avx2_build_is_the_native_build_without_avx512():
+    # ab.py's c-ref-avx2-1t row: on an AVX-512 machine the C reference's
+    # -march=native build may use AVX-512VL's 32 ymm registers, where the
+    # kernel's avx2 variant has AVX2's 16; the row builds it without them and
+    # otherwise alike (AVX2, FMA, the host's tuning).
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not available")
+    cpu_flags = next(
+        set(line.split(":", 1)[1].split())
+        for line in Path("/proc/cpuinfo").read_text().splitlines()
+        if line.startswith("flags")
+    )
+    if not {"avx2", "fma"} <= cpu_flags:
+        pytest.skip("this CPU has no AVX2 + FMA")
+    native = _predefined(peers.C_FLAGS)
+    avx2 = _predefined(peers.C_AVX2_FLAGS)
+    assert {"#define __AVX2__ 1", "#define __FMA__ 1"} <= avx2
+    assert not any(m.startswith("#define __AVX512") for m in avx2), sorted(avx2)
+    # Only AVX-512 (and the alignment it brings) removed; nothing added.
+    assert avx2 - native <= {"#define __BIGGEST_ALIGNMENT__ 32"}
+    gone = {m.split()[1] for m in native - avx2}
+    assert all(g.startswith("__AVX512") or g == "__BIGGEST_ALIGNMENT__" for g in gone), gone
+    if "avx512f" in cpu_flags:
+        assert "__AVX512F__" in gone
+
+
 def test_max_rel_diff():
     a = {k: np.array([1.0, 0.0, np.nan]) for k in peers.METRICS}
     b = {k: np.array([1.0, 0.0, np.nan]) for k in peers.METRICS}
