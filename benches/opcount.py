@@ -40,7 +40,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from ab import C_REF_STEPS, REFERENCE_COLUMNS  # noqa: E402  (the C reference's work)
-from peers import build_c_reference  # noqa: E402
+from peers import C_AVX2_FLAGS, build_c_reference  # noqa: E402
 
 KERNEL = r"""
 import sys
@@ -188,9 +188,11 @@ def chunk_row(python: str, config: str, chunk: int) -> tuple[str, dict[str, floa
 
 
 def c_row(n: int) -> dict[str, float] | None:
-    """The C reference built as its `run` script builds it (None: not found)."""
+    """The C reference built as its `run` script builds it, without AVX-512
+    (valgrind does not run AVX-512: on an AVX2-only CPU the same build;
+    None: not found)."""
     with tempfile.TemporaryDirectory() as d:
-        exe, msg = build_c_reference(Path(d))
+        exe, msg = build_c_reference(Path(d), C_AVX2_FLAGS, "limit-avx2")
         if exe is None:
             print(msg, file=sys.stderr)
             return None
