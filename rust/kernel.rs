@@ -1191,10 +1191,10 @@ pub fn run<
             }
             // |z| ≤ limit is false for NaN and ±∞, so z1 and z2 need no
             // separate finiteness test.
+            // (x[V2..] is v2 and the lag states: they follow it.)
+            const _: () = assert!(V2 + 1 == LAG);
             let limit = R::splat(DIVERGENCE_LIMIT);
-            let ok = x[Z1].abs().le(limit)
-                & x[Z2].abs().le(limit)
-                & all_finite([x[V1], x[V2]].into_iter().chain(x[LAG..].iter().copied()));
+            let ok = x[Z1].abs().le(limit) & x[Z2].abs().le(limit) & all_finite(x[V1], &x[V2..]);
             // One test per step while every lane is fine (the common case); the
             // step of the first failure is then recorded lane by lane.
             if !R::all(ok) {

@@ -441,12 +441,20 @@ impl<const W: usize> Real for Lanes<W> {
 /// NaN, so the sum of the products is 0 exactly when every x is finite
 /// (`is_finite` per value costs an absolute value, a comparison and a mask
 /// AND; the step loop's divergence test runs at every step).
+///
+/// `first`, then the slice `rest`, in a plain loop: no iterator adapter, whose
+/// `fold` (`#[inline]`, not always) LLVM may leave out of line when the
+/// step loop around it grows, and out of line it is compiled without the
+/// lane kernel's target features, every fused multiply-add a call (seen: a
+/// step loop at half speed).
 #[inline(always)]
-pub fn all_finite<R: Real>(xs: impl IntoIterator<Item = R>) -> R::Mask {
+pub fn all_finite<R: Real>(first: R, rest: &[R]) -> R::Mask {
     let zero = R::splat(0.0);
-    xs.into_iter()
-        .fold(zero, |probe, x| x.mul_add(zero, probe))
-        .eq(zero)
+    let mut probe = first.mul_add(zero, zero);
+    for &x in rest {
+        probe = x.mul_add(zero, probe);
+    }
+    probe.eq(zero)
 }
 
 #[cfg(test)]
@@ -530,20 +538,20 @@ mod tests {
         for &a in &specials {
             for &b in &specials {
                 assert_eq!(
-                    all_finite([a, b]),
+                    all_finite(a, &[b]),
                     a.is_finite() && b.is_finite(),
                     "{a} {b}"
                 );
                 for &c in &specials {
                     let want = a.is_finite() && b.is_finite() && c.is_finite();
-                    assert_eq!(all_finite([a, b, c]), want, "{a} {b} {c}");
+                    assert_eq!(all_finite(a, &[b, c]), want, "{a} {b} {c}");
                 }
             }
         }
         let lane = |k: usize| specials[k % specials.len()];
         let a = Lanes::<LANES>(std::array::from_fn(lane));
         let b = Lanes::<LANES>(std::array::from_fn(|l| lane(l * 5 + 3)));
-        let m = all_finite([a, b]);
+        let m = all_finite(a, &[b]);
         for l in 0..LANES {
             assert_eq!(
                 Lanes::<LANES>::mask_lane(m, l),
