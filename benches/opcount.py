@@ -39,8 +39,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from ab import C_REF_STEPS, REFERENCE_COLUMNS  # noqa: E402  (the C reference's work)
-from peers import C_AVX2_FLAGS, build_c_reference  # noqa: E402
+from ab import C_REF_STEPS, REFERENCE_COLUMNS  # (the C reference's work)
+from peers import C_AVX2_FLAGS, build_c_reference
 
 KERNEL = r"""
 import sys

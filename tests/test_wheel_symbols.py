@@ -24,7 +24,6 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 from mrsweep import _core
 
 ALLOWED = re.compile(r"_set1_|_setzero_|_xgetbv")
