@@ -193,8 +193,17 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path, reference):
     )
     try:
         wait_for_parts(first, out, 2)
-        second = run_cli("run", other, "-o", out, "--overwrite", "--no-progress")
-        resumed = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+        # The holder stopped while the others try: on a fast CPU the whole
+        # run ends ~0.8 s after its second part, about when a second
+        # interpreter has started (seen on a Zen 5: the resumed run found
+        # the lock free and ran). Stopped, it still holds the lock.
+        os.kill(first.pid, signal.SIGSTOP)
+        try:
+            assert first.poll() is None, "the first run ended before the others could try"
+            second = run_cli("run", other, "-o", out, "--overwrite", "--no-progress")
+            resumed = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
+        finally:
+            os.kill(first.pid, signal.SIGCONT)
         assert first.wait(timeout=120) == 0, first.stderr.read()
     finally:
         if first.poll() is None:
@@ -605,6 +614,9 @@ def test_a_real_full_tmpfs(tmp_path, reference):
             text=True,
         )
         wait_for_parts(proc, out, 2)
+        # Stopped while the disk fills, so it cannot finish first (see the
+        # lock test).
+        os.kill(proc.pid, signal.SIGSTOP)
         filler = d / "filler"
         fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
         try:
@@ -613,6 +625,7 @@ def test_a_real_full_tmpfs(tmp_path, reference):
                     os.write(fd, b"\0" * 65536)
         finally:
             os.close(fd)
+            os.kill(proc.pid, signal.SIGCONT)
         rc = proc.wait(timeout=60)
         err = proc.stderr.read()
         proc.stderr.close()
