@@ -202,11 +202,10 @@ def cpu_model() -> str:
 
 def lane_variant() -> str:
     """The variant rust/lanes.rs picks on this CPU when none is forced."""
-    flags: set[str] = set()
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("flags"):
-            flags = set(line.split(":", 1)[1].split())
-            break
+    sys.path.insert(0, str(HERE))
+    import peers
+
+    flags = peers.cpu_flags()
     if {"avx512f", "fma"} <= flags:
         return "avx512"
     if {"avx2", "fma"} <= flags:

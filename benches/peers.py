@@ -847,6 +847,17 @@ def spread(xs: list[float]) -> str:
     return f"{min(xs):.2f}-{max(xs):.2f}" if xs else "-"
 
 
+def cpu_flags() -> set[str]:
+    """The CPU's feature flags (/proc/cpuinfo's first `flags` line; empty
+    where there is none)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return set()
+    f = re.search(r"(?m)^flags\s*:(.*)$", text)
+    return set(f.group(1).split()) if f else set()
+
+
 def machine_info() -> dict[str, Any]:
     cpu = ""
     try:
@@ -856,14 +867,8 @@ def machine_info() -> dict[str, Any]:
                 break
     except OSError:
         pass
-    flags = ""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-        f = re.search(r"(?m)^flags\s*:(.*)$", text)
-        have = set(f.group(1).split()) if f else set()
-        flags = " ".join(x for x in ("avx2", "fma", "avx512f") if x in have)
-    except OSError:
-        pass
+    have = cpu_flags()
+    flags = " ".join(x for x in ("avx2", "fma", "avx512f") if x in have)
     return {
         "cpu": cpu,
         "simd": flags,

@@ -114,6 +114,19 @@ def wait_for_parts(proc: subprocess.Popen, out: Path, n: int, timeout: float = 6
         time.sleep(0.01)
 
 
+@contextlib.contextmanager
+def stopped(proc: subprocess.Popen):
+    """``proc`` stopped (SIGSTOP) for the block and continued after, so it
+    cannot finish meanwhile: on a fast CPU the faults config's whole run ends
+    ~0.8 s after its second part, about when a second interpreter has
+    started (seen on a Zen 5)."""
+    os.kill(proc.pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(proc.pid, signal.SIGCONT)
+
+
 def interrupted_run(cfg: Path, out: Path, n_parts: int, sig: int) -> tuple[int, str]:
     """``mrsweep run -j 1`` in its own process, sent ``sig`` once ``n_parts``
     parts exist: its exit code and standard error."""
@@ -193,17 +206,11 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path, reference):
     )
     try:
         wait_for_parts(first, out, 2)
-        # The holder stopped while the others try: on a fast CPU the whole
-        # run ends ~0.8 s after its second part, about when a second
-        # interpreter has started (seen on a Zen 5: the resumed run found
-        # the lock free and ran). Stopped, it still holds the lock.
-        os.kill(first.pid, signal.SIGSTOP)
-        try:
+        # Stopped, the holder still holds the lock while the others try.
+        with stopped(first):
             assert first.poll() is None, "the first run ended before the others could try"
             second = run_cli("run", other, "-o", out, "--overwrite", "--no-progress")
             resumed = run_cli("run", cfg, "-o", out, "--resume", "--no-progress")
-        finally:
-            os.kill(first.pid, signal.SIGCONT)
         assert first.wait(timeout=120) == 0, first.stderr.read()
     finally:
         if first.poll() is None:
@@ -614,18 +621,15 @@ def test_a_real_full_tmpfs(tmp_path, reference):
             text=True,
         )
         wait_for_parts(proc, out, 2)
-        # Stopped while the disk fills, so it cannot finish first (see the
-        # lock test).
-        os.kill(proc.pid, signal.SIGSTOP)
         filler = d / "filler"
-        fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
-        try:
-            with pytest.raises(OSError, match="No space left"):
-                while True:
-                    os.write(fd, b"\0" * 65536)
-        finally:
-            os.close(fd)
-            os.kill(proc.pid, signal.SIGCONT)
+        with stopped(proc):
+            fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
+            try:
+                with pytest.raises(OSError, match="No space left"):
+                    while True:
+                        os.write(fd, b"\0" * 65536)
+            finally:
+                os.close(fd)
         rc = proc.wait(timeout=60)
         err = proc.stderr.read()
         proc.stderr.close()

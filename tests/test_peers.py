@@ -146,11 +146,7 @@ def test_c_reference_avx2_build_is_the_native_build_without_avx512():
     # otherwise alike (AVX2, FMA, the host's tuning).
     if shutil.which("gcc") is None:
         pytest.skip("gcc not available")
-    cpu_flags = next(
-        set(line.split(":", 1)[1].split())
-        for line in Path("/proc/cpuinfo").read_text().splitlines()
-        if line.startswith("flags")
-    )
+    cpu_flags = peers.cpu_flags()
     if not {"avx2", "fma"} <= cpu_flags:
         pytest.skip("this CPU has no AVX2 + FMA")
     native = _predefined(peers.C_FLAGS)
@@ -217,6 +213,7 @@ def test_paper_like_for_like_copy_is_the_paper_with_the_baselines_columns(tmp_pa
     assert list(b.metric_columns) == peers.METRICS
     assert (b.n_scenarios, b.seed, b.replications) == (a.n_scenarios, a.seed, a.replications)
     assert [c.name for c in b.cases] == [c.name for c in a.cases]
+
     def without_metrics(d):
         return {k: v for k, v in d.items() if not k.startswith("metrics.")}
 
