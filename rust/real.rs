@@ -54,6 +54,15 @@ pub trait Real:
     /// (a NaN sample is skipped). One `maxpd(sample, self)` in the SIMD
     /// variants, which is exactly this select.
     fn peak(self, sample: Self) -> Self;
+    /// `self` if `self < cap`, else `cap` (NaN gives `cap`): the select
+    /// `select(self.lt(cap), self, cap)` as one `minpd(self, cap)` in the
+    /// SIMD variants (no mask on a dependency chain).
+    fn lesser(self, cap: Self) -> Self;
+    /// The nearest integer, ties to even, for |self| < 2^51, with the sign
+    /// of `self` (−0.3 gives −0): one rounding instruction in the SIMD
+    /// variants (shorter on a dependency chain than two additions),
+    /// [`round_ties_even`] in the others; the same bits.
+    fn round_ties_even(self) -> Self;
     /// `f64::clamp` lane by lane (NaN stays NaN).
     fn clamp(self, lo: f64, hi: f64) -> Self;
     /// [`clamp_to`] lane by lane: two selects, NaN maps to `lo`.
@@ -122,6 +131,14 @@ impl Real for f64 {
     #[inline(always)]
     fn peak(self, sample: Self) -> Self {
         crate::select::peak(self, sample)
+    }
+    #[inline(always)]
+    fn lesser(self, cap: Self) -> Self {
+        crate::select::lesser(self, cap)
+    }
+    #[inline(always)]
+    fn round_ties_even(self) -> Self {
+        round_ties_even(self)
     }
     #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
@@ -201,6 +218,17 @@ pub struct Lanes<const W: usize>(pub [f64; W]);
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(64))]
 pub struct LaneMask<const W: usize>(pub [u64; W]);
+
+/// [`Real::round_ties_even`] for one double, |v| < 2^51: (v + 1.5·2^52) −
+/// 1.5·2^52 rounds to the nearest integer, ties to even, in the default
+/// rounding mode (no libm call: `f64::round_ties_even` is one on x86-64's
+/// baseline, which has no `roundsd`); v's sign is put back, as `roundsd`
+/// keeps it (−0.3 → −0, not +0).
+#[inline(always)]
+pub fn round_ties_even(v: f64) -> f64 {
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    ((v + ROUND) - ROUND).copysign(v)
+}
 
 /// 2^k for integral k in [−1022, 1023], built from its exponent field.
 #[inline(always)]
@@ -359,6 +387,14 @@ impl<const W: usize> Real for Lanes<W> {
     #[inline(always)]
     fn peak(self, sample: Self) -> Self {
         lanewise_map!(self, l, crate::select::peak(self.0[l], sample.0[l]))
+    }
+    #[inline(always)]
+    fn lesser(self, cap: Self) -> Self {
+        lanewise_map!(self, l, crate::select::lesser(self.0[l], cap.0[l]))
+    }
+    #[inline(always)]
+    fn round_ties_even(self) -> Self {
+        lanewise_map!(self, l, round_ties_even(self.0[l]))
     }
     #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {

@@ -32,6 +32,17 @@ pub fn blend(c: bool, a: f64, b: f64) -> f64 {
     f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
 }
 
+/// `current` if it is below `cap`, else `cap` (a NaN `current` gives `cap`):
+/// x86's `minpd(current, cap)`, exactly, as a select.
+#[inline(always)]
+pub fn lesser(current: f64, cap: f64) -> f64 {
+    if current < cap {
+        current
+    } else {
+        cap
+    }
+}
+
 /// `peak` through `blend`, for the lanes.
 #[inline(always)]
 pub fn peak_blend(current: f64, sample: f64) -> f64 {

@@ -199,6 +199,25 @@ impl Real for F64x16 {
         z2!(sample, self, _mm512_max_pd)
     }
     #[inline(always)]
+    fn lesser(self, cap: Self) -> Self {
+        // minpd(a, b) = if a < b { a } else { b } (NaN a gives b).
+        z2!(self, cap, _mm512_min_pd)
+    }
+    #[inline(always)]
+    fn round_ties_even(self) -> Self {
+        // SAFETY: AVX-512F code only. Round to nearest even, no exceptions.
+        unsafe {
+            F64x16([
+                _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+                    self.0[0],
+                ),
+                _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+                    self.0[1],
+                ),
+            ])
+        }
+    }
+    #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
         let (lo, hi) = (Self::splat(lo), Self::splat(hi));
         let x = Self::select(self.lt(lo), lo, self);
@@ -467,6 +486,21 @@ impl Real for F64x8 {
         y2!(sample, self, _mm256_max_pd)
     }
     #[inline(always)]
+    fn lesser(self, cap: Self) -> Self {
+        // minpd(a, b) = if a < b { a } else { b } (NaN a gives b).
+        y2!(self, cap, _mm256_min_pd)
+    }
+    #[inline(always)]
+    fn round_ties_even(self) -> Self {
+        // SAFETY: AVX2 code only (roundpd is SSE4.1/AVX). Nearest even.
+        unsafe {
+            F64x8([
+                _mm256_round_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(self.0[0]),
+                _mm256_round_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(self.0[1]),
+            ])
+        }
+    }
+    #[inline(always)]
     fn clamp(self, lo: f64, hi: f64) -> Self {
         let (lo, hi) = (Self::splat(lo), Self::splat(hi));
         let x = Self::select(self.lt(lo), lo, self);
@@ -616,6 +650,97 @@ mod tests {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has AVX2 and FMA.
             check(unsafe { peaks_avx2() }, "avx2");
+        }
+    }
+
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn lesser_round_avx512(a: [f64; 16], b: [f64; 16]) -> ([f64; 16], [f64; 16]) {
+        let (a, b) = (F64x16::from_array(a), F64x16::from_array(b));
+        (a.lesser(b).to_array(), a.round_ties_even().to_array())
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn lesser_round_avx2(a: [f64; 8], b: [f64; 8]) -> ([f64; 8], [f64; 8]) {
+        let (a, b) = (F64x8::from_array(a), F64x8::from_array(b));
+        (a.lesser(b).to_array(), a.round_ties_even().to_array())
+    }
+
+    /// `lesser` is the select `if a < b { a } else { b }` and
+    /// `round_ties_even` is std's, bit for bit, at width 1, in the portable
+    /// lanes and in both AVX variants: NaN, zeros of both signs, ties of
+    /// both parities, values that round to −0, up to 2^51.
+    #[test]
+    fn lesser_and_round_ties_even_are_the_same_bits_in_every_variant() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.3,
+            -0.3,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            f64::NAN,
+        ];
+        xs.extend((-400..=400).map(|i| i as f64 * 0.25));
+        xs.extend([
+            f64::from_bits(1),
+            -f64::MIN_POSITIVE,
+            2f64.powi(51) - 0.5,
+            -(2f64.powi(51) - 1.5),
+        ]);
+        let mut x = 1e-3;
+        while x < 2f64.powi(50) {
+            xs.extend([x, -x]);
+            x *= 1.013;
+        }
+        let same = |got: f64, want: f64, what: &str| {
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "{what}: {got:e} vs {want:e}"
+            );
+        };
+        let avx512 = is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("fma");
+        let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+        let caps = [1.0, -0.0, 0.0, 20.0, f64::NAN, f64::INFINITY, -2.5, 3e-300];
+        for (c, chunk) in xs.chunks(16).enumerate() {
+            let a: [f64; 16] = std::array::from_fn(|l| chunk[l % chunk.len()]);
+            let b: [f64; 16] = std::array::from_fn(|l| caps[(c + l) % caps.len()]);
+            let want_min: [f64; 16] =
+                std::array::from_fn(|l| if a[l] < b[l] { a[l] } else { b[l] });
+            let want_round = a.map(f64::round_ties_even);
+            let lanes = crate::real::Lanes::<16>::from_fn(|l| a[l]);
+            let caps16 = crate::real::Lanes::<16>::from_fn(|l| b[l]);
+            for l in 0..16 {
+                same(Real::lesser(a[l], b[l]), want_min[l], "lesser, width 1");
+                same(Real::round_ties_even(a[l]), want_round[l], "round, width 1");
+                same(lanes.lesser(caps16)[l], want_min[l], "lesser, portable");
+                same(lanes.round_ties_even()[l], want_round[l], "round, portable");
+            }
+            if avx512 {
+                // SAFETY: the CPU has AVX-512F and FMA (checked above).
+                let (m, r) = unsafe { lesser_round_avx512(a, b) };
+                for l in 0..16 {
+                    same(m[l], want_min[l], "lesser, avx512");
+                    same(r[l], want_round[l], "round, avx512");
+                }
+            }
+            if avx2 {
+                for h in 0..2 {
+                    let (a8, b8) = (
+                        std::array::from_fn(|l| a[8 * h + l]),
+                        std::array::from_fn(|l| b[8 * h + l]),
+                    );
+                    // SAFETY: the CPU has AVX2 and FMA (checked above).
+                    let (m, r) = unsafe { lesser_round_avx2(a8, b8) };
+                    for l in 0..8 {
+                        same(m[l], want_min[8 * h + l], "lesser, avx2");
+                        same(r[l], want_round[8 * h + l], "round, avx2");
+                    }
+                }
+            }
         }
     }
 

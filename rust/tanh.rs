@@ -8,9 +8,18 @@
 //!   Cephes Math Library, tanh.c; its approximation error is 0.04 ulp here);
 //! - |x| ≥ 0.625: 1 − 2e/(1 + e), e = exp(−2|x|), |x| held at 20 (where tanh
 //!   is 1 in f64); exp by Cody–Waite reduction to r in [−ln2/2, ln2/2], its
-//!   Taylor polynomial of degree 13 (truncation 4e-18) by Estrin's scheme
-//!   (short dependency chains: the force is on the RK4 chain), and 2^k
-//!   exactly ([`Real::mul_pow2`]).
+//!   Taylor polynomial of degree 13 (truncation 4e-18) by Estrin's scheme,
+//!   and 2^k exactly ([`Real::mul_pow2`]).
+//!
+//! A Bingham damper's force waits on one tanh per RK4 stage, so the lanes
+//! run at tanh's latency, not its throughput (benches/README.md, "tanh's
+//! latency"): every step below that shortens the chain keeps the bits.
+//! k is rounded from |x|·(−2·log2 e) in one instruction
+//! ([`Real::round_ties_even`]), |x| is held by one `minpd`
+//! ([`Real::lesser`]), 2e/(1 + e) is taken as 2p/(2^−k + p) for e = p·2^k
+//! (2^−k waits only for k, not for the polynomial; IEEE rounding commutes
+//! with the exact scaling by 2^k), and x's sign is folded into the last
+//! fused multiply-add (s·t − s, s = ∓1).
 //!
 //! The two quotients share one division. Measured against correctly rounded
 //! values (mpmath): at most 2 ulp, 1 ulp or more at 9 % of 300,000 points
@@ -45,8 +54,6 @@ const TINY: f64 = 3.725_290_298_461_914e-9;
 const LN2_HI: f64 = 6.931_471_803_691_238e-1;
 const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 const LOG2E: f64 = std::f64::consts::LOG2_E;
-/// 1.5·2^52: (v + ROUND) − ROUND rounds v to the nearest integer (|v| < 2^51).
-const ROUND: f64 = 6_755_399_441_055_744.0;
 /// 1/n!, n = 0..=13.
 const EXP_TAYLOR: [f64; 14] = [
     1.0,
@@ -77,12 +84,16 @@ fn cephes_pq<R: Real>(z: R) -> (R, R) {
     (p, q)
 }
 
-/// exp(y) for y in [−2·SATURATE, 0], to about 1 ulp.
+/// exp(−2·h) = p·2^k for h in [0, SATURATE] as (p, k), p in about
+/// [2^-1/2, 2^1/2] and k an integer in [−58, 0], to about 1 ulp. k is
+/// rounded from h·(−2·log2 e), not from y = −2h: the same product (doubling
+/// is exact), one multiplication shorter on the RK4 chain.
 #[inline(always)]
-fn exp_nonpositive<R: Real>(y: R) -> R {
-    let k = (y * R::splat(LOG2E) + R::splat(ROUND)) - R::splat(ROUND);
-    let r = (-k).mul_add(R::splat(LN2_HI), y);
-    let r = (-k).mul_add(R::splat(LN2_LO), r);
+fn exp_minus_twice_parts<R: Real>(h: R) -> (R, R) {
+    let y = h * R::splat(-2.0);
+    let k = (h * R::splat(-2.0 * LOG2E)).round_ties_even();
+    let r = k.mul_add(R::splat(-LN2_HI), y);
+    let r = k.mul_add(R::splat(-LN2_LO), r);
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
@@ -98,7 +109,24 @@ fn exp_nonpositive<R: Real>(y: R) -> R {
     let q2 = r2.mul_add(p1011, p89);
     let s0 = r4.mul_add(q1, q0);
     let s1 = r4.mul_add(p1213, q2);
-    r8.mul_add(s1, s0).mul_pow2(k)
+    (r8.mul_add(s1, s0), k)
+}
+
+/// exp(−2·h) for h in [0, SATURATE], to about 1 ulp.
+#[inline(always)]
+fn exp_minus_twice<R: Real>(h: R) -> R {
+    let (p, k) = exp_minus_twice_parts(h);
+    p.mul_pow2(k)
+}
+
+/// 2e/(1 + e) for e = p·2^k, as 2p/(2^−k + p): the same bits (both sums and
+/// the quotient scaled by 2^k, exact for these normal k and p, and IEEE
+/// rounding commutes with it), without the scaling on the RK4 chain (2^−k
+/// waits only for k).
+#[inline(always)]
+fn exp_ratio_parts<R: Real>(h: R) -> (R, R) {
+    let (p, k) = exp_minus_twice_parts(h);
+    (p + p, R::splat(1.0).mul_pow2(-k) + p)
 }
 
 /// tanh(x), the same bits for every [`Real`] (module documentation).
@@ -112,16 +140,18 @@ fn exp_nonpositive<R: Real>(y: R) -> R {
 #[cfg_attr(debug_assertions, inline(never))]
 pub fn tanh<R: Real>(x: R) -> R {
     let one = R::splat(1.0);
-    let zero = R::splat(0.0);
     let a = x.abs();
     let small = a.lt(R::splat(SPLIT));
+    let held = a.lesser(R::splat(SATURATE));
+    // The exp branch's 1 − t on |x| with x's sign, as one fused multiply-add
+    // s·t − s (s = −1 for x ≥ 0, +1 below: t − 1 = −(1 − t) exactly), so
+    // the sign costs no operation after the division.
+    let s = R::select(x.lt(R::splat(0.0)), one, -one);
     if R::all(!small) {
         // No lane on the rational branch (a Bingham damper's stroke rates
         // mostly well beyond v_eps): the exp branch alone, the same bits.
-        let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
-        let e = exp_nonpositive(held * R::splat(-2.0));
-        let th = (-one).mul_add((e + e) / (e + one), one);
-        let th = R::select(!x.lt(zero), th, -th);
+        let (num, den) = exp_ratio_parts(held);
+        let th = s.mul_add(num / den, -s);
         return R::select(a.gt(R::splat(TINY)), th, x);
     }
     // The rational branch's correction x·z·P(z) / Q(z).
@@ -129,15 +159,12 @@ pub fn tanh<R: Real>(x: R) -> R {
     let (p, q) = cephes_pq(z);
     // The exp branch's 2e/(1 + e), e = exp(−2|x|) (NaN becomes SATURATE
     // here; the last select returns it). One division for both branches.
-    let held = R::select(a.lt(R::splat(SATURATE)), a, R::splat(SATURATE));
-    let e = exp_nonpositive(held * R::splat(-2.0));
-    let num = R::select(small, x * z * p, e + e);
-    let den = R::select(small, q, e + one);
+    let (num_e, den_e) = exp_ratio_parts(held);
+    let num = R::select(small, x * z * p, num_e);
+    let den = R::select(small, q, den_e);
     let t = num / den;
-    // x + t, or 1 − t.
-    let th = R::select(small, one, -one).mul_add(t, R::select(small, x, one));
-    // The exp branch ran on |x|: give it x's sign (an exact negation).
-    let th = R::select(small | !x.lt(zero), th, -th);
+    // x + t, or ±(1 − t).
+    let th = R::select(small, one, s).mul_add(t, R::select(small, x, -s));
     R::select(a.gt(R::splat(TINY)), th, x)
 }
 
@@ -157,7 +184,7 @@ pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
     let held = R::select(x.lt(R::splat(SATURATE)), x, R::splat(SATURATE));
     if EXP && R::all(!small) {
         // No lane on the rational branch: the exp branch alone, the same bits.
-        let e = exp_nonpositive(held * R::splat(-2.0));
+        let e = exp_minus_twice(held);
         return (one - e, one + e);
     }
     let z = x * x;
@@ -166,7 +193,7 @@ pub fn tanh_fraction<R: Real, const EXP: bool>(x: R) -> (R, R) {
     if !EXP {
         return (n_r, q);
     }
-    let e = exp_nonpositive(held * R::splat(-2.0));
+    let e = exp_minus_twice(held);
     (R::select(small, n_r, one - e), R::select(small, q, one + e))
 }
 
