@@ -6,7 +6,7 @@
 //! [`crate::schema`], and [`Params::check_known`] refuses a key the schema
 //! does not know.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 use crate::error::{Error, Result};
 use crate::schema::{self, Default, Key, Type};

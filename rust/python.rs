@@ -59,9 +59,9 @@ fn to_params(
     arrays: Option<HashMap<String, PyReadonlyArray1<'_, f64>>>,
 ) -> PyResult<Params> {
     let mut p = Params {
-        nums: params,
-        opts: options,
-        arrays: HashMap::new(),
+        nums: params.into_iter().collect(),
+        opts: options.into_iter().collect(),
+        arrays: std::default::Default::default(),
     };
     for (key, a) in arrays.unwrap_or_default() {
         p.arrays.insert(key, a.as_array().to_vec());

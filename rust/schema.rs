@@ -627,8 +627,28 @@ pub const MEASURE_UNITS: &[(&str, &str)] = &[
 /// `disturbance.path` and passes them).
 pub const RECORDED_COLUMNS: &[&str] = &["t", "z0", "v0"];
 
+/// Every `<section>.<key>` of [`SECTIONS`], indexed once: a scenario's set-up
+/// looks up ~100 keys, and the scans by name were a third of its time.
+fn index() -> &'static rustc_hash::FxHashMap<String, &'static Key> {
+    static INDEX: std::sync::OnceLock<rustc_hash::FxHashMap<String, &'static Key>> =
+        std::sync::OnceLock::new();
+    INDEX.get_or_init(|| {
+        let mut map = rustc_hash::FxHashMap::default();
+        for sec in SECTIONS {
+            for k in sec.keys {
+                // The first of a repeated name, as the scan found it.
+                map.entry(format!("{}.{}", sec.name, k.name)).or_insert(k);
+            }
+        }
+        map
+    })
+}
+
 /// The key at a dotted path (`plant.m1`, `disturbance.harmonics.3.phase`).
 pub fn lookup(dotted: &str) -> Option<&'static Key> {
+    if let Some(k) = index().get(dotted) {
+        return Some(k);
+    }
     let (section, rest) = dotted.split_once('.')?;
     let sec = SECTIONS.iter().find(|s| s.name == section)?;
     if let Some(k) = sec.key(rest) {
@@ -712,6 +732,44 @@ fn edit_distance(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The index answers as the scan by name did: every `<section>.<key>`
+    /// gives the key the section's first match holds (the same `Key`, by
+    /// address), a table's field under an index still resolves through the
+    /// scan, and unknown paths give None.
+    #[test]
+    fn lookup_through_the_index_is_the_scan_by_name() {
+        let mut n = 0;
+        for sec in SECTIONS {
+            for k in sec.keys {
+                let dotted = format!("{}.{}", sec.name, k.name);
+                let want = SECTIONS
+                    .iter()
+                    .find(|s| s.name == sec.name)
+                    .unwrap()
+                    .key(&k.name);
+                let got = lookup(&dotted);
+                assert!(
+                    std::ptr::eq(got.unwrap(), want.unwrap()),
+                    "{dotted}: {got:?} vs {want:?}"
+                );
+                n += 1;
+            }
+        }
+        assert!(n > 100, "{n} keys");
+        let field = lookup("disturbance.harmonics.3.phase").expect("a table's field");
+        assert_eq!(field.name, "harmonics.phase");
+        for unknown in [
+            "plant",
+            "plant.",
+            "plant.m9",
+            "nosuch.m1",
+            "disturbance.harmonics.x.phase",
+            "",
+        ] {
+            assert!(lookup(unknown).is_none(), "{unknown}");
+        }
+    }
 
     #[test]
     fn every_key_is_found_by_its_dotted_path() {
