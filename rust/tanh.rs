@@ -18,8 +18,8 @@
 //! ([`Real::round_ties_even`]), |x| is held by one `minpd`
 //! ([`Real::lesser`]), 2e/(1 + e) is taken as 2p/(2^−k + p) for e = p·2^k
 //! (2^−k waits only for k, not for the polynomial; IEEE rounding commutes
-//! with the exact scaling by 2^k), and x's sign is folded into the last
-//! fused multiply-add (s·t − s, s = ∓1).
+//! with the exact scaling by 2^k), and x's sign is folded into the
+//! numerator (s·t − s, s = ∓1, is then one addition after the division).
 //!
 //! The two quotients share one division. Measured against correctly rounded
 //! values (mpmath): at most 2 ulp, 1 ulp or more at 9 % of 300,000 points
@@ -27,7 +27,8 @@
 //! over a dense sweep. A compensated form (1 + e as a double-double, the
 //! division's remainder, 1 − q with its rounding error carried) cut the
 //! 1-ulp share to 6 % but not the maximum, for 12 more operations a call.
-//! |x| ≤ 2^-28, ±0 and NaN return x (tanh(x) rounds to x there).
+//! |x| ≤ 2^-28, ±0 and NaN return x (tanh(x) rounds to x there; a
+//! signalling NaN may come back quieted).
 
 use crate::real::Real;
 
@@ -119,14 +120,14 @@ fn exp_minus_twice<R: Real>(h: R) -> R {
     p.mul_pow2(k)
 }
 
-/// 2e/(1 + e) for e = p·2^k, as 2p/(2^−k + p): the same bits (both sums and
-/// the quotient scaled by 2^k, exact for these normal k and p, and IEEE
-/// rounding commutes with it), without the scaling on the RK4 chain (2^−k
-/// waits only for k).
+/// 2e/(1 + e) for e = exp(−2h) = p·2^k is 2p/(2^−k + p), with the same bits
+/// (both sums and the quotient are 2^−k times the unscaled ones, exact for
+/// these normal k and p, and IEEE rounding commutes with it), and the
+/// scaling is off the RK4 chain (2^−k waits only for k): (p, 2^−k + p).
 #[inline(always)]
 fn exp_ratio_parts<R: Real>(h: R) -> (R, R) {
     let (p, k) = exp_minus_twice_parts(h);
-    (p + p, R::splat(1.0).mul_pow2(-k) + p)
+    (p, R::splat(1.0).mul_pow2(-k) + p)
 }
 
 /// tanh(x), the same bits for every [`Real`] (module documentation).
@@ -143,28 +144,32 @@ pub fn tanh<R: Real>(x: R) -> R {
     let a = x.abs();
     let small = a.lt(R::splat(SPLIT));
     let held = a.lesser(R::splat(SATURATE));
-    // The exp branch's 1 − t on |x| with x's sign, as one fused multiply-add
-    // s·t − s (s = −1 for x ≥ 0, +1 below: t − 1 = −(1 − t) exactly), so
-    // the sign costs no operation after the division.
-    let s = R::select(x.lt(R::splat(0.0)), one, -one);
+    // The exp branch gives 1 − t on |x|, t = 2p/(2^−k + p), and x's sign:
+    // s·t − s, s = −1 for x ≥ 0 and +1 below (t − 1 = −(1 − t) exactly).
+    // s·t is exact, so that is one addition after the division, with s in
+    // its numerator (p·2s, exact): no operation for the sign on the chain.
+    let neg = x.lt(R::splat(0.0));
+    let two_s = R::select(neg, R::splat(2.0), R::splat(-2.0));
+    let minus_s = R::select(neg, -one, one);
     if R::all(!small) {
         // No lane on the rational branch (a Bingham damper's stroke rates
         // mostly well beyond v_eps): the exp branch alone, the same bits.
-        let (num, den) = exp_ratio_parts(held);
-        let th = s.mul_add(num / den, -s);
-        return R::select(a.gt(R::splat(TINY)), th, x);
+        // Every lane is at least SPLIT or NaN, so no TINY select: a NaN
+        // lane adds x itself, and the sum is x (quieted, as arithmetic on x
+        // would; the selects return a signalling NaN unchanged).
+        let (p, den) = exp_ratio_parts(held);
+        return (p * two_s) / den + R::select(x.eq(x), minus_s, x);
     }
     // The rational branch's correction x·z·P(z) / Q(z).
     let z = x * x;
     let (p, q) = cephes_pq(z);
     // The exp branch's 2e/(1 + e), e = exp(−2|x|) (NaN becomes SATURATE
     // here; the last select returns it). One division for both branches.
-    let (num_e, den_e) = exp_ratio_parts(held);
-    let num = R::select(small, x * z * p, num_e);
+    let (p_e, den_e) = exp_ratio_parts(held);
+    let num = R::select(small, x * z * p, p_e * two_s);
     let den = R::select(small, q, den_e);
-    let t = num / den;
-    // x + t, or ±(1 − t).
-    let th = R::select(small, one, s).mul_add(t, R::select(small, x, -s));
+    // x + t, or s·t − s.
+    let th = num / den + R::select(small, x, minus_s);
     R::select(a.gt(R::splat(TINY)), th, x)
 }
 
