@@ -215,17 +215,6 @@ fn columns(row: &Row) -> (Vec<f64>, Vec<f64>, Vec<u64>) {
     (gain, kd, seeds)
 }
 
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into())
-}
-
 #[path = "support/cpu_time.rs"]
 mod cpu_time;
 use cpu_time::thread_cpu_ns;
@@ -280,7 +269,7 @@ fn main() {
         "study mix: {} rounds, {} scenarios x 10,000 steps per row; CPU {}; lane variant {}",
         rounds,
         KP * KD * SEEDS,
-        cpu_model(),
+        machine::cpu_model(),
         mrsweep::lanes::isa_in_use()
     );
     println!();
@@ -306,3 +295,6 @@ fn main() {
         );
     }
 }
+
+#[path = "support/machine.rs"]
+mod machine;

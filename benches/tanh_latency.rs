@@ -44,17 +44,6 @@ fn run_avx2(n: usize, steps: usize) -> f64 {
     }
 }
 
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn main() {
     let rounds: usize = std::env::args()
         .skip(1)
@@ -96,7 +85,7 @@ fn main() {
     let (thr, thr_lo, thr_hi) = median(&mut t[1]);
     println!(
         "tanh_latency: {rounds} rounds; CPU {}; lane variant {isa} ({lanes} lanes)",
-        cpu_model()
+        machine::cpu_model()
     );
     println!("| chains | ns per lane-tanh (median) | range |");
     println!("|---|---|---|");
@@ -104,3 +93,6 @@ fn main() {
     println!("| 8 values (throughput) | {thr:.3} | {thr_lo:.3}–{thr_hi:.3} |");
     println!("latency / throughput: {:.2}", lat / thr);
 }
+
+#[path = "support/machine.rs"]
+mod machine;
