@@ -3,7 +3,7 @@
 //! its throughput (eight independent values), in ns per lane-tanh, medians
 //! of alternated rounds. A latency well above the throughput says the
 //! Bingham rows of the study mix are bound by tanh's dependency chain
-//! (benches/README.md, "tanh's latency").
+//! (benches/README.md, "Latest: tanh on a shorter dependency chain").
 //!
 //! Run: cargo bench --bench tanh_latency [-- ROUNDS]
 //! (MRSWEEP_ISA=avx2 measures the AVX2 lane type on an AVX-512 machine.)

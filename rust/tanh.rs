@@ -12,8 +12,9 @@
 //!   and 2^k exactly ([`Real::mul_pow2`]).
 //!
 //! A Bingham damper's force waits on one tanh per RK4 stage, so the lanes
-//! run at tanh's latency, not its throughput (benches/README.md, "tanh's
-//! latency"): every step below that shortens the chain keeps the bits.
+//! run at tanh's latency, not its throughput (benches/README.md, "Latest: tanh on a
+//! shorter dependency chain"): every step below that shortens the chain
+//! keeps the bits.
 //! k is rounded from |x|·(−2·log2 e) in one instruction
 //! ([`Real::round_ties_even`]), |x| is held by one `minpd`
 //! ([`Real::lesser`]), 2e/(1 + e) is taken as 2p/(2^−k + p) for e = p·2^k
