@@ -649,12 +649,10 @@ pub fn lookup(dotted: &str) -> Option<&'static Key> {
     if let Some(k) = index().get(dotted) {
         return Some(k);
     }
+    // Not a key of a section (the index holds them all): a field of an
+    // array of tables, <section>.<table>.<index>.<field>.
     let (section, rest) = dotted.split_once('.')?;
     let sec = SECTIONS.iter().find(|s| s.name == section)?;
-    if let Some(k) = sec.key(rest) {
-        return Some(k);
-    }
-    // A field of an array of tables: <table>.<index>.<field>.
     let (table, tail) = rest.split_once('.')?;
     let (index, field) = tail.split_once('.')?;
     let parent = sec.key(table)?;
